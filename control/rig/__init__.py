@@ -5,6 +5,6 @@
 benches; ``control.rig.udp`` drives a real rig through a hardware bridge.
 """
 
-from control.rig.base import Command, MockRig, Reading, Rig, RigInfo, RigLost, RigState
+from control.rig.base import Command, MockRig, Reading, Rig, RigInfo, RigLostError, RigState
 
-__all__ = ["Command", "MockRig", "Reading", "Rig", "RigInfo", "RigLost", "RigState"]
+__all__ = ["Command", "MockRig", "Reading", "Rig", "RigInfo", "RigLostError", "RigState"]

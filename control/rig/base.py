@@ -36,7 +36,7 @@ __all__ = [
     "Reading",
     "Rig",
     "RigInfo",
-    "RigLost",
+    "RigLostError",
     "RigState",
 ]
 
@@ -53,7 +53,7 @@ class RigState(enum.Enum):
     LOST = "lost"
 
 
-class RigLost(RuntimeError):
+class RigLostError(RuntimeError):
     """The rig has stopped answering (``read`` raises it once the silence is too long)."""
 
 
@@ -151,7 +151,7 @@ class Rig(Protocol):
         ...
 
     def read(self) -> Reading:
-        """The newest reading (raises :class:`RigLost` when the rig is silent too long)."""
+        """The newest reading (raises :class:`RigLostError` when the rig is silent too long)."""
         ...
 
     def write(self, command: Command) -> None:

@@ -13,7 +13,34 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Event", "LoopStats", "Mode", "RuntimeFacade", "Snapshot", "TaskSpec"]
+__all__ = [
+    "TELEMETRY_COLUMNS",
+    "Event",
+    "LoopStats",
+    "Mode",
+    "RuntimeFacade",
+    "Snapshot",
+    "TaskSpec",
+]
+
+#: Columns of the telemetry ring and of ``telemetry_since``: name -> width. A width of 1
+#: is returned as shape ``(n,)``, a width k > 1 as ``(n, k)``. ``mode`` holds the index of
+#: the mode in ``list(Mode)``; ``supervisor_ok`` is 1.0 while no rule has tripped.
+TELEMETRY_COLUMNS: dict[str, int] = {
+    "t_s": 1,
+    "x_hat": 4,
+    "xd_hat": 4,
+    "x_des": 4,
+    "xd_des": 4,
+    "F_des": 4,
+    "f_des": 4,
+    "f_meas": 4,
+    "p_chamber_pa": 8,
+    "u_spool_v": 8,
+    "leak_hat_kg_s": 8,
+    "mode": 1,
+    "supervisor_ok": 1,
+}
 
 
 class Mode(enum.Enum):
