@@ -1,0 +1,158 @@
+"""Sensors of the simulated rig: potentiometers, accelerometers, pressure, load, flow.
+
+Each sensor draws its fixed errors (offset, scale) once from the rig's seeded generator
+when it is built, and its noise from a :class:`NoiseBank` at every sample, so one seed
+makes a run repeatable and different seeds give different noise. Channel definitions
+follow ``docs/architecture.md`` ("Sensor channels") and the calibration the controller
+believes (``control.params.geometry``); the true sensors differ slightly from it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from control.params import geometry as geo
+from control.params.physical import G_M_S2, KG_S_PER_SLPM
+from control.rig.sim.params import BenchConfig, RigConfig, SensorConfig
+
+__all__ = [
+    "AccelSensors",
+    "FlowSensor",
+    "LoadCell",
+    "NoiseBank",
+    "PotSensors",
+    "PressureSensors",
+    "quantize_adc",
+]
+
+
+class NoiseBank:
+    """Standard normal numbers drawn in blocks from one seeded generator.
+
+    Drawing a few numbers per call from NumPy costs microseconds; a block of many ticks
+    at a time costs almost nothing per tick and gives the same stream for the same seed.
+    """
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 2048) -> None:
+        self._rng = rng
+        self._width = width
+        self._block = block
+        self._buf = rng.standard_normal((block, width))
+        self._k = 0
+
+    def next(self) -> np.ndarray:
+        """The next row of ``width`` independent standard normal numbers."""
+        if self._k >= self._block:
+            self._buf = self._rng.standard_normal((self._block, self._width))
+            self._k = 0
+        row = self._buf[self._k]
+        self._k += 1
+        return row
+
+
+def quantize_adc(v: np.ndarray, bits: int, range_v: float) -> np.ndarray:
+    """Clip to 0..range_v and round to the ADC's steps (mid-tread), V."""
+    lsb = range_v / 2**bits
+    codes = np.clip(np.round(np.asarray(v) / lsb), 0, 2**bits - 1)
+    return codes * lsb
+
+
+class PotSensors:
+    """Joint potentiometers through a 16-bit ADC: ``POT_V0 + POT_V_PER_RAD * q`` plus errors."""
+
+    def __init__(self, n: int, cfg: SensorConfig, rig: RigConfig,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.v0_true = geo.POT_V0 + cfg.pot_offset_v * rng.standard_normal(n)
+        self.gain_true = geo.POT_V_PER_RAD * (1.0 + cfg.pot_gain_error * rng.standard_normal(n))
+        self.noise_v = cfg.pot_noise_lsb * cfg.adc_range_v / 2**cfg.adc_bits
+        self.noise_v *= rig.sensor_noise_scale
+        self._bank = NoiseBank(rng, n)
+
+    def sample(self, q_rad: np.ndarray) -> np.ndarray:
+        """Potentiometer volts for joint angles ``q_rad``."""
+        v = self.v0_true + self.gain_true * q_rad + self.noise_v * self._bank.next()
+        return quantize_adc(v, self.cfg.adc_bits, self.cfg.adc_range_v)
+
+
+class AccelSensors:
+    """ADXL320 channels: ``ACCEL_V0 + a / alpha + offset + noise``, band-limited.
+
+    The RC band limit acts on the true specific force inside the plant loop (the arm
+    integrates it); here the sensor adds band-limited noise (an AR(1) sequence with the
+    RC's pole and the ADXL320's noise density over the RC's noise bandwidth), the
+    per-channel bias and scale error, the output swing limit and the ADC.
+    """
+
+    def __init__(self, n: int, cfg: SensorConfig, rig: RigConfig, tick_s: float,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.alpha_true = geo.ACCEL_ALPHA_M_S2_PER_V * (
+            1.0 + cfg.accel_scale_error * rng.standard_normal(n))
+        self.bias_v = cfg.accel_bias_v * rng.standard_normal(n) + rig.accel_offset_v
+        # Noise bandwidth of a one-pole filter: (pi / 2) f_c.
+        sigma = cfg.accel_noise_ug_rthz * 1e-6 * G_M_S2 * np.sqrt(np.pi / 2 * cfg.accel_rc_hz)
+        self.sigma_m_s2 = sigma * rig.sensor_noise_scale
+        self.a_pole = float(np.exp(-2.0 * np.pi * cfg.accel_rc_hz * tick_s))
+        self._n = np.zeros(n)
+        self._bank = NoiseBank(rng, n)
+        swing = cfg.accel_range_g * G_M_S2 / geo.ACCEL_ALPHA_M_S2_PER_V
+        self.v_min = geo.ACCEL_V0 - 1.2 * swing
+        self.v_max = geo.ACCEL_V0 + 1.2 * swing
+
+    def sample(self, a_filtered_m_s2: np.ndarray) -> np.ndarray:
+        """Accelerometer volts for band-limited specific forces along each channel."""
+        a = self.a_pole
+        self._n = a * self._n + np.sqrt(1.0 - a * a) * self.sigma_m_s2 * self._bank.next()
+        v = geo.ACCEL_V0 + (a_filtered_m_s2 + self._n) / self.alpha_true + self.bias_v
+        v = np.clip(v, self.v_min, self.v_max)
+        return quantize_adc(v, self.cfg.adc_bits, self.cfg.adc_range_v)
+
+
+class PressureSensors:
+    """Pressure transducers (chambers, then the supply) with offset and noise, Pa abs."""
+
+    def __init__(self, n: int, cfg: SensorConfig, rig: RigConfig,
+                 rng: np.random.Generator) -> None:
+        self.offset_pa = cfg.p_offset_pa * rng.standard_normal(n)
+        self.noise_pa = cfg.p_noise_pa * rig.sensor_noise_scale
+        self._bank = NoiseBank(rng, n)
+
+    def sample(self, p_pa: np.ndarray) -> np.ndarray:
+        """Measured absolute pressures for true ones."""
+        return p_pa + self.offset_pa + self.noise_pa * self._bank.next()
+
+
+class LoadCell:
+    """Load cell between the bench cylinder's rod and the frame, N."""
+
+    def __init__(self, cfg: BenchConfig, rig: RigConfig, rng: np.random.Generator) -> None:
+        self.offset_n = cfg.load_offset_n * float(rng.standard_normal())
+        self.noise_n = cfg.load_noise_n * rig.sensor_noise_scale
+        self._bank = NoiseBank(rng, 1)
+
+    def sample(self, f_n: float) -> float:
+        """Measured force for the true rod force."""
+        return float(f_n + self.offset_n + self.noise_n * self._bank.next()[0])
+
+
+class FlowSensor:
+    """Honeywell AWM720P1 on the valve bench's exhaust: 0-200 SLPM, first-order, saturating.
+
+    Flow in the reverse direction reads 0 (the sensor is unidirectional here).
+    """
+
+    def __init__(self, cfg: BenchConfig, rig: RigConfig, tick_s: float,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.noise = cfg.flow_noise_slpm * rig.sensor_noise_scale
+        self.a_pole = float(np.exp(-tick_s / cfg.flow_tau_s)) if cfg.flow_tau_s > 0 else 0.0
+        self._y = 0.0
+        self._bank = NoiseBank(rng, 1)
+
+    def sample(self, mdot_kg_s: float) -> float:
+        """SLPM reading for the mean true mass flow over the last tick."""
+        slpm = mdot_kg_s / KG_S_PER_SLPM
+        self._y = self.a_pole * self._y + (1.0 - self.a_pole) * slpm
+        y = self._y + self.noise * self._bank.next()[0]
+        return float(min(max(y, 0.0), self.cfg.flow_max_slpm))
