@@ -79,7 +79,5 @@ def mount_pages(
     app.add_api_route("/", root, methods=["GET"], include_in_schema=False)
     app.add_api_route("/console/config.json", config, methods=["GET"], include_in_schema=False)
     for route, filename in PAGES.items():
-        app.add_api_route(
-            route, _page_endpoint(filename), methods=["GET"], include_in_schema=False
-        )
+        app.add_api_route(route, _page_endpoint(filename), methods=["GET"], include_in_schema=False)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
