@@ -1,0 +1,575 @@
+"""One step of Figure 2: sensor reading in, spool voltages out.
+
+``step(reading, reference, state, params, dt) -> (u_spool_v, state)`` chains, for the
+arm: potentiometers -> joint angles -> task position (Appendix B); accelerometers ->
+task accelerations; the estimator (eq. 8, or the 50 Hz Butterworth baseline); the
+adaptive position law (eqs. 2-5); cylinder forces (eq. 11); chamber forces (eq. 13 or
+26); the mass-flow law with leakage adaptation (eqs. 17-19); the valve maps (eqs. 20,
+24). On the cylinder bench the chain starts at the desired cylinder force.
+
+No clock, no thread, no I/O. The state is explicit and never mutated: each step
+returns a new state. The hot part is one numba kernel over flat arrays, because NumPy's
+per-call overhead on 4-element arrays would exceed the whole budget of a 1 kHz tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+
+from control.laws import chambers, estimator, force, kinematics, position, valve
+from control.params import geometry as geo
+from control.params import physical as phys
+from control.params.gains import ControllerGains
+from control.rig.base import Reading
+from control.runtime.supervisor import SafetyLimits
+from control.runtime.tasks import Reference, RefMode
+
+__all__ = [
+    "LEARNED_VERSION",
+    "ControllerParams",
+    "ControllerState",
+    "bench_cases",
+    "check_learned",
+    "default_limits",
+    "export_learned",
+    "import_learned",
+    "initial_state",
+    "step",
+    "update_params",
+]
+
+#: Version of the learned-state structure (export_learned / import_learned).
+LEARNED_VERSION = 1
+N_RBF = int(np.prod(geo.RBF_GRID_SHAPE))
+N_A = 3 * N_RBF
+ESTIMATORS = {"kalman": 0, "butterworth": 1, "raw": 2}
+
+# ---------------------------------------------------------------------------- state layout
+# One flat float64 vector; each field is a slice. Shapes are for 4 task axes, up to
+# 4 cylinders and 8 chambers (the bench uses the first entries).
+_FIELDS: dict[str, int] = {
+    "r_hat": 12,  # estimator state, (4, 3): [delta (V), x, x_dot] per axis
+    "bw": 12,  # Butterworth state, (4, 3)
+    "x_prev": 4,  # previous raw position (raw estimator)
+    "a_hat": N_A,  # adaptive weights (eq. 5), N
+    "leak_hat": 8,  # leakage estimates l_hat (eq. 18), kg/s, chamber order
+    "q": 4,
+    "x_hat": 4,
+    "xd_hat": 4,
+    "s": 4,
+    "F_des": 4,
+    "dF_des": 4,
+    "f_des": 4,
+    "fd_des": 4,  # filtered rate of f_des
+    "f_meas": 4,
+    "fA_d": 4,
+    "fB_d": 4,
+    "mdot": 8,
+}
+_OFF: dict[str, tuple[int, int]] = {}
+_o = 0
+for _name, _w in _FIELDS.items():
+    _OFF[_name] = (_o, _o + _w)
+    _o += _w
+STATE_SIZE = _o
+del _o, _name, _w
+# The kernel reads the layout by fixed offsets: keep them in step with _FIELDS.
+assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8 and _OFF["mdot"][1] == STATE_SIZE
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """The controller's explicit state: one flat vector with named views.
+
+    Views are read-only windows into ``vec``; a step returns a new state with a new
+    vector, so a reader holding an old state sees a consistent tick.
+    """
+
+    vec: np.ndarray
+
+    def _get(self, name: str) -> np.ndarray:
+        a, b = _OFF[name]
+        return self.vec[a:b]
+
+    r_hat = property(lambda self: self._get("r_hat").reshape(4, 3))
+    a_hat = property(lambda self: self._get("a_hat"))
+    leak_hat = property(lambda self: self._get("leak_hat"))
+    q = property(lambda self: self._get("q"))
+    x_hat = property(lambda self: self._get("x_hat"))
+    xd_hat = property(lambda self: self._get("xd_hat"))
+    s = property(lambda self: self._get("s"))
+    F_des = property(lambda self: self._get("F_des"))
+    dF_des = property(lambda self: self._get("dF_des"))
+    f_des = property(lambda self: self._get("f_des"))
+    f_meas = property(lambda self: self._get("f_meas"))
+    mdot = property(lambda self: self._get("mdot"))
+
+
+# ---------------------------------------------------------------------------- parameters
+@dataclass(frozen=True, eq=False)
+class ControllerParams:
+    """Everything the step needs besides the reading, the reference and the state.
+
+    Build with :meth:`build`; change with :func:`update_params`.
+    """
+
+    kind: str  #: "arm" or "cylinder"
+    gains: ControllerGains
+    estimator: str
+    smoothing: bool
+    adaptation: bool
+    leak_adaptation: bool
+    arm: geo.ArmGeometry
+    cylinders: tuple[geo.CylinderSpec, ...]
+    valve_map: valve.ValveMap
+    origin: np.ndarray  #: RBF grid centre as a task vector (4,), shoulder frame
+    dt: float
+    # derived, packed for the kernel
+    g_packed: np.ndarray = dataclasses.field(repr=False)
+    cyl_packed: np.ndarray = dataclasses.field(repr=False)
+    centres: np.ndarray = dataclasses.field(repr=False)
+    Phi: np.ndarray = dataclasses.field(repr=False)
+    G: np.ndarray = dataclasses.field(repr=False)
+    bw_b: np.ndarray = dataclasses.field(repr=False)
+    bw_a: np.ndarray = dataclasses.field(repr=False)
+    k_vec: np.ndarray = dataclasses.field(repr=False)
+    map_packed: np.ndarray = dataclasses.field(repr=False)
+
+    OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains")
+
+    @classmethod
+    def build(
+        cls,
+        kind: str = "arm",
+        dt: float = 1e-3,
+        options: Mapping[str, Any] | None = None,
+        patient: Mapping[str, Any] | None = None,
+    ) -> ControllerParams:
+        """Parameters for a rig kind from options and the patient's geometry.
+
+        ``options``: ``estimator`` ("kalman" | "butterworth" | "raw"), ``smoothing``,
+        ``adaptation``, ``leak_adaptation`` (bools), ``valve_map`` ("characterized" |
+        "published" | a path), ``gains`` (a mapping of :class:`ControllerGains` fields).
+        ``patient``: ``upper_arm_length_m``, ``shoulder_offset_m``.
+        """
+        o = dict(options or {})
+        unknown = set(o) - set(cls.OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"unknown controller option(s): {', '.join(sorted(unknown))}; "
+                f"known: {', '.join(cls.OPTIONS)}"
+            )
+        if kind not in ("arm", "cylinder"):
+            raise ValueError(f"the controller drives an 'arm' or a 'cylinder', not {kind!r}")
+        est = o.get("estimator", "kalman")
+        if est not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {est!r}")
+        gains = ControllerGains().replace(**dict(o.get("gains", {})))
+        p = dict(patient or {})
+        arm = geo.arm_geometry(
+            ua_m=float(p.get("upper_arm_length_m", geo.UA_DEFAULT_M)),
+            v_m=float(p.get("shoulder_offset_m", geo.V_DEFAULT_M)),
+        )
+        cylinders = geo.CYLINDERS if kind == "arm" else (geo.BENCH_CYLINDER,)
+        from control.rig.characterize import load_valve_map
+
+        vmap = load_valve_map(o.get("valve_map", "characterized"))
+        return cls._derive(
+            kind=kind,
+            gains=gains,
+            estimator=est,
+            smoothing=bool(o.get("smoothing", True)),
+            adaptation=bool(o.get("adaptation", True)),
+            leak_adaptation=bool(o.get("leak_adaptation", True)),
+            arm=arm,
+            cylinders=cylinders,
+            valve_map=vmap,
+            dt=dt,
+        )
+
+    @classmethod
+    def _derive(cls, **kw: Any) -> ControllerParams:
+        g: ControllerGains = kw["gains"]
+        dt = kw["dt"]
+        alphas = np.array([geo.ACCEL_ALPHA_M_S2_PER_V] * 3
+                          + [geo.ACCEL_ALPHA_M_S2_PER_V / geo.ACCEL_BASELINE_M])
+        K = estimator.axis_observer_gains(alphas, np.asarray(g.K_e, dtype=float))
+        Phi, G = estimator.discretize_observer_axes(alphas, K, dt)
+        bw_b, bw_a = estimator.butterworth_coefficients(g.butterworth_cutoff_hz, dt)
+        origin = np.r_[geo.RBF_GRID_CENTRE_M, geo.THETA_Z_WORK_RAD]
+        return cls(
+            origin=origin,
+            g_packed=kw["arm"].packed(),
+            cyl_packed=geo.pack_cylinders(kw["cylinders"]),
+            centres=position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
+                                         geo.RBF_GRID_SHAPE),
+            Phi=Phi,
+            G=G,
+            bw_b=bw_b,
+            bw_a=bw_a,
+            k_vec=_pack_gains(kw, g),
+            map_packed=kw["valve_map"].pack(),
+            **kw,
+        )
+
+
+def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
+    """Scalar gains and switches in a fixed order the kernel reads by index."""
+    v = np.zeros(40)
+    v[0:4] = g.Lambda
+    v[4:8] = g.K_P
+    v[8:12] = g.K_D
+    v[12:15] = g.Gamma_inv
+    v[15] = g.tau_f_s
+    v[16:19] = g.a_max_n
+    v[19] = g.Psi
+    v[20] = g.Omega
+    v[21] = g.Phi
+    v[22] = g.leak_max_kg_s
+    v[23] = g.f_0_n
+    v[24] = g.delta_smooth
+    v[25] = 1.0 if kw["smoothing"] else 0.0
+    v[26] = 1.0 if kw["adaptation"] else 0.0
+    v[27] = 1.0 if kw["leak_adaptation"] else 0.0
+    v[28] = ESTIMATORS[kw["estimator"]]
+    v[29] = g.force_rate_limit_n_s
+    v[30] = g.fdot_cutoff_hz
+    v[31] = geo.ACCEL_V0
+    v[32] = geo.POT_V0
+    v[33] = geo.POT_V_PER_RAD
+    v[34] = geo.RBF_SIGMA_M
+    v[35] = phys.P_ATM_PA
+    v[36] = geo.ACCEL_BASELINE_M
+    return v
+
+
+def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> ControllerParams:
+    """New parameters with ``changes`` applied (gains by field name, or option names).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or a bad value; ``params`` is unchanged.
+    """
+    changes = dict(changes)
+    opts = {k: changes.pop(k) for k in list(changes) if k in ("estimator", "smoothing",
+                                                                 "adaptation", "leak_adaptation")}
+    gains = params.gains.replace(**changes) if changes else params.gains
+    est = opts.get("estimator", params.estimator)
+    if est not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {est!r}")
+    return ControllerParams._derive(
+        kind=params.kind,
+        gains=gains,
+        estimator=est,
+        smoothing=bool(opts.get("smoothing", params.smoothing)),
+        adaptation=bool(opts.get("adaptation", params.adaptation)),
+        leak_adaptation=bool(opts.get("leak_adaptation", params.leak_adaptation)),
+        arm=params.arm,
+        cylinders=params.cylinders,
+        valve_map=params.valve_map,
+        dt=params.dt,
+    )
+
+
+def default_limits(params: ControllerParams) -> SafetyLimits:
+    """Safety limits with the workspace box of the RBF grid plus 10 cm on every side."""
+    half = 0.5 * np.array(geo.RBF_GRID_SHAPE, dtype=float) * geo.RBF_SPACING_M
+    margin = 0.10
+    c = np.asarray(geo.RBF_GRID_CENTRE_M, dtype=float)
+    return SafetyLimits(workspace_min_m=c - half - margin, workspace_max_m=c + half + margin)
+
+
+# ---------------------------------------------------------------------------- the kernel
+@numba.njit(cache=True)
+def _accel_task_v(accel_v, theta_z, v0):
+    """Accelerometer channels to per-axis task accelerations in volts (architecture.md).
+
+    Channels 0, 1 measure along the end effector's own x and y; rotating them by theta_z
+    gives task x and y. Channel 2 is vertical. Channel 3 sits ``baseline`` along the
+    end effector's y and measures along its x, so ``a_0 - a_3 = baseline * theta_z_ddot``.
+    """
+    a0 = accel_v[0] - v0
+    a1 = accel_v[1] - v0
+    c = math.cos(theta_z)
+    s = math.sin(theta_z)
+    out = np.empty(4)
+    out[0] = c * a0 - s * a1
+    out[1] = s * a0 + c * a1
+    out[2] = accel_v[2] - v0
+    out[3] = accel_v[0] - accel_v[3]
+    return out
+
+
+@numba.njit(cache=True)
+def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now,
+            g, cyl, centres, Phi, G, bw_b, bw_a, k, vmap, is_arm, dt):
+    N = S.copy()
+    n_cyl = cyl.shape[0]
+    n_ch = 2 * n_cyl
+    est = int(k[28])
+    # --- sensors -> task position (Appendix B) and accelerations -------------------
+    x_m = np.zeros(4)
+    J_e = np.eye(4)
+    J_c = np.eye(4)
+    ln = np.zeros(4)
+    q = np.zeros(4)
+    if is_arm:
+        for j in range(4):
+            q[j] = (pot_v[j] - k[32]) / k[33]
+        x_m, J_e, ln, J_c = kinematics.arm_kinematics(q, g)
+    r_hat = S[0:12].reshape(4, 3)
+    # --- estimator (eq. 8) or the baseline ------------------------------------------
+    x_hat = np.zeros(4)
+    xd_hat = np.zeros(4)
+    if is_arm:
+        a_m = _accel_task_v(accel_v, x_m[3], k[31])
+        r_new = estimator.observer_step(r_hat, x_m, a_m, Phi, G)
+        N[0:12] = r_new.ravel()
+        bw = S[12:24].reshape(4, 3)
+        x_f, v_f, bw_new = estimator.butterworth_step(bw, x_m, bw_b, bw_a, dt)
+        N[12:24] = bw_new.ravel()
+        x_raw, v_raw = estimator.raw_step(x_m, S[24:28], dt)
+        N[24:28] = x_m
+        if est == 0:
+            for j in range(4):
+                x_hat[j] = r_new[j, 1]
+                xd_hat[j] = r_new[j, 2]
+        elif est == 1:
+            x_hat = x_f
+            xd_hat = v_f
+        else:
+            x_hat = x_raw
+            xd_hat = v_raw
+    a0 = 28
+    a_hat = S[a0 : a0 + 360]
+    l0 = a0 + 360
+    leak = S[l0 : l0 + 8].copy()
+    o = l0 + 8
+    N[o : o + 4] = q
+    N[o + 4 : o + 8] = x_hat
+    N[o + 8 : o + 12] = xd_hat
+    F_prev = S[o + 16 : o + 20]
+    f_prev = S[o + 24 : o + 28]
+    fd_prev = S[o + 28 : o + 32]
+    # --- position law (eqs. 2-5) ----------------------------------------------------
+    x_d = ref_vec[0:4]
+    xd_d = ref_vec[4:8]
+    F = np.zeros(4)
+    s = np.zeros(4)
+    if is_arm and (mode == 1 or mode == 2):
+        s, _w = position.sliding_surface(x_hat, xd_hat, x_d, xd_d, k[0:4])
+        gv = position.rbf_vector(x_hat, centres, k[34])
+        if mode == 1:
+            F = position.desired_task_force(x_hat, xd_hat, x_d, xd_d, gv, a_hat,
+                                            k[4:8], k[8:12])
+            if adapt_now and k[26] > 0.5:
+                N[a0 : a0 + 360] = position.adapt_weights(a_hat, gv, s, k[12:15], k[15],
+                                                          k[16:19], dt)
+        else:  # zero force: the learned model alone, frozen (transparent to the patient)
+            Ya = position.model_force(gv, a_hat)
+            for j in range(3):
+                F[j] = Ya[j]
+        # slew limit on assistance (the supervisor's rate rule is the safety net)
+        step_max = k[29] * dt
+        for j in range(4):
+            dF = F[j] - F_prev[j]
+            if dF > step_max:
+                F[j] = F_prev[j] + step_max
+            elif dF < -step_max:
+                F[j] = F_prev[j] - step_max
+    dF = (F - F_prev) / dt
+    N[o + 12 : o + 16] = s
+    N[o + 16 : o + 20] = F
+    N[o + 20 : o + 24] = dF
+    # --- cylinder forces (eq. 11) -----------------------------------------------------
+    f_d = np.zeros(4)
+    if is_arm:
+        if mode == 1 or mode == 2:
+            f_d = kinematics.cylinder_forces(J_e, J_c, F)
+    elif mode == 3:
+        f_d[0] = ref_vec[12]
+    # rate of f_d: analytic on the bench, filtered difference on the arm
+    fd = np.zeros(4)
+    if is_arm:
+        beta = 1.0 - math.exp(-2.0 * math.pi * k[30] * dt)
+        for c in range(4):
+            raw = (f_d[c] - f_prev[c]) / dt
+            fd[c] = fd_prev[c] + beta * (raw - fd_prev[c])
+    else:
+        fd[0] = ref_vec[13]
+    N[o + 24 : o + 28] = f_d
+    N[o + 28 : o + 32] = fd
+    # --- chamber forces (eq. 13 / 26), measured forces, volumes -------------------
+    u = np.full(8, 0.0)
+    if mode == 0:
+        N[o + 44 : o + 52] = 0.0
+        for c in range(n_cyl):
+            N[o + 32 + c] = p_pa[2 * c] * cyl[c, 0] - p_pa[2 * c + 1] * cyl[c, 1] - (
+                k[35] * (cyl[c, 0] - cyl[c, 1]))
+        return N, u[:n_ch]
+    ld = np.zeros(4)
+    coupling = np.zeros(4)
+    if is_arm:
+        ld = kinematics.cylinder_rates(J_e, J_c, xd_hat)
+        coupling = kinematics.cylinder_rates(J_e, J_c, s)
+    mdot = np.zeros(8)
+    for c in range(n_cyl):
+        aA = cyl[c, 0]
+        aB = cyl[c, 1]
+        f_atm = k[35] * (aA - aB)
+        fA_d, fB_d, fdA_d, fdB_d = chambers.chamber_force_targets(
+            f_d[c], fd[c], k[23], k[24], f_atm, k[25] > 0.5)
+        N[o + 36 + c] = fA_d
+        N[o + 40 + c] = fB_d
+        fA = p_pa[2 * c] * aA
+        fB = p_pa[2 * c + 1] * aB
+        N[o + 32 + c] = fA - fB - f_atm
+        if is_arm:
+            VA, VB, VdA, VdB = force.chamber_volumes(ln[c], ld[c], cyl[c])
+        else:
+            VA, VB, VdA, VdB = cyl[c, 4], cyl[c, 5], 0.0, 0.0
+        mA, mB, lA_dot, lB_dot = force.mass_flows(
+            fA, fB, fA_d, fB_d, fdA_d, fdB_d, VA, VB, VdA, VdB, aA, aB,
+            coupling[c], leak[2 * c], leak[2 * c + 1], k[19], k[20], k[21])
+        mdot[2 * c] = mA
+        mdot[2 * c + 1] = mB
+        if k[27] > 0.5:  # eq. (18), integrated; the bound keeps noise from winding it up
+            N[l0 + 2 * c] = min(max(leak[2 * c] + dt * lA_dot, -k[22]), k[22])
+            N[l0 + 2 * c + 1] = min(max(leak[2 * c + 1] + dt * lB_dot, -k[22]), k[22])
+    N[o + 44 : o + 52] = mdot
+    # --- valve maps (eqs. 20, 24) -----------------------------------------------------
+    u_ch = valve.spool_voltages(mdot[:n_ch], p_pa[:n_ch], p_supply_pa, vmap)
+    return N, u_ch
+
+
+# ---------------------------------------------------------------------------- Python API
+def initial_state(params: ControllerParams, reading: Reading | None = None) -> ControllerState:
+    """A fresh state at rest where the first reading says the arm is."""
+    S = np.zeros(STATE_SIZE)
+    if reading is not None and params.kind == "arm":
+        q = (np.asarray(reading.pot_v) - geo.POT_V0) / geo.POT_V_PER_RAD
+        x_m = kinematics.forward_kinematics(q, params.g_packed)
+        a_m = _accel_task_v(np.asarray(reading.accel_v, dtype=float), x_m[3], geo.ACCEL_V0)
+        a, b = _OFF["r_hat"]
+        S[a:b] = estimator.observer_init(x_m, a_m).ravel()
+        a, b = _OFF["bw"]
+        S[a:b] = estimator.butterworth_init(x_m, params.bw_b, params.bw_a).ravel()
+        for name, val in (("x_prev", x_m), ("q", q), ("x_hat", x_m)):
+            a, b = _OFF[name]
+            S[a:b] = val
+    return ControllerState(S)
+
+
+def step(
+    reading: Reading,
+    reference: Reference,
+    state: ControllerState,
+    params: ControllerParams,
+    dt: float,
+) -> tuple[np.ndarray, ControllerState]:
+    """Figure 2, one tick: the valve voltages and the new state.
+
+    Parameters
+    ----------
+    reading
+        The rig's sensors this tick.
+    reference
+        The task's reference (mode, desired trajectory or cylinder force).
+    state
+        The state after the previous tick (not changed).
+    params
+        Controller parameters.
+    dt
+        Loop period, s.
+
+    Returns
+    -------
+    u_spool_v, state
+        One voltage per chamber (0-10 V) and the new state. In ``RefMode.OBSERVE`` only
+        the estimator runs and the voltages are zeros (the caller sends the safe state).
+    """
+    ref_vec = np.empty(14)
+    ref_vec[0:4] = reference.x_d
+    ref_vec[4:8] = reference.xd_d
+    ref_vec[8:12] = reference.xdd_d
+    ref_vec[12] = reference.f_d_n
+    ref_vec[13] = reference.fd_d_n_s
+    N, u = _kernel(
+        state.vec, reading.pot_v, reading.accel_v, reading.p_chamber_pa,
+        float(reading.p_supply_pa), ref_vec, int(reference.mode), reference.adapt,
+        params.g_packed, params.cyl_packed, params.centres, params.Phi, params.G,
+        params.bw_b, params.bw_a, params.k_vec, params.map_packed,
+        params.kind == "arm", dt,
+    )
+    return u, ControllerState(N)
+
+
+# ---------------------------------------------------------------------------- learned state
+def export_learned(state: ControllerState | None, params: ControllerParams) -> dict[str, Any]:
+    """The learned state as a plain, versioned structure (JSON-ready)."""
+    if state is None:
+        state = ControllerState(np.zeros(STATE_SIZE))
+    return {
+        "version": LEARNED_VERSION,
+        "a_hat": state.a_hat.tolist(),
+        "leak_hat_kg_s": state.leak_hat.tolist(),
+        "delta_v": state.r_hat[:, 0].tolist(),
+        "grid": {
+            "centre_m": list(map(float, geo.RBF_GRID_CENTRE_M)),
+            "spacing_m": geo.RBF_SPACING_M,
+            "shape": list(geo.RBF_GRID_SHAPE),
+            "sigma_m": geo.RBF_SIGMA_M,
+        },
+    }
+
+
+def check_learned(data: Mapping[str, Any]) -> None:
+    """Refuse a learned structure of another version or with wrong sizes."""
+    if not isinstance(data, Mapping):
+        raise ValueError("learned state must be a mapping")
+    if data.get("version") != LEARNED_VERSION:
+        raise ValueError(
+            f"learned state version {data.get('version')!r} is not {LEARNED_VERSION}"
+        )
+    for key, n in (("a_hat", N_A), ("leak_hat_kg_s", 8), ("delta_v", 4)):
+        v = np.asarray(data.get(key, []), dtype=float)
+        if v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"learned state {key!r} must be {n} finite numbers")
+
+
+def import_learned(
+    state: ControllerState | None, params: ControllerParams, data: Mapping[str, Any]
+) -> ControllerState:
+    """A state that starts from ``data`` (a_hat, leakage, accelerometer offsets)."""
+    check_learned(data)
+    S = (state.vec if state is not None else np.zeros(STATE_SIZE)).copy()
+    a, b = _OFF["a_hat"]
+    S[a:b] = np.clip(np.asarray(data["a_hat"], dtype=float), -params.gains.a_max_n[0],
+                     params.gains.a_max_n[0])
+    a, b = _OFF["leak_hat"]
+    S[a:b] = np.asarray(data["leak_hat_kg_s"], dtype=float)
+    a, _ = _OFF["r_hat"]
+    S[a : a + 12 : 3] = np.asarray(data["delta_v"], dtype=float)
+    return ControllerState(S)
+
+
+def bench_cases() -> list[tuple[str, Callable[[], object]]]:
+    """One whole controller step on the arm, tracking, for ``pneuwrex bench``."""
+    params = ControllerParams.build("arm")
+    q = np.asarray(geo.Q_WORK, dtype=float)
+    reading = Reading(
+        seq=1, t_s=0.0, pot_v=geo.POT_V0 + geo.POT_V_PER_RAD * q,
+        accel_v=np.array([1.5, 1.5, 1.674, 1.5]), p_chamber_pa=np.full(8, 2.0e5),
+        p_supply_pa=phys.P_SUPPLY_PA,
+    )
+    state = initial_state(params, reading)
+    ref = Reference(RefMode.POSITION, state.x_hat + 0.01, np.full(4, 0.05), np.zeros(4))
+    return [("controller.step (arm, position)", lambda: step(reading, ref, state, params, 1e-3))]

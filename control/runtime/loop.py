@@ -1,0 +1,451 @@
+"""The controller thread: read -> step -> write at a fixed rate, on a wall or simulated clock.
+
+:class:`Runtime` implements :class:`control.runtime.api.RuntimeFacade`. One tick:
+
+1. wait for the tick's start time (``clock.sleep_until``) and note how late it is;
+2. apply the commands that arrived in the mailbox since the last tick;
+3. read the rig; check sensor health;
+4. ask the task for a reference and run one controller step (in INACTIVE, FAULT and
+   ESTOPPED only the estimator runs and the valves get the safe command);
+5. check the outputs; on a trip, enter FAULT and command the safe state this tick;
+6. write the command; append a telemetry row; every few ticks publish a snapshot.
+
+The same ``tick`` runs in a thread on the wall clock (``start``) or in the caller's
+thread on a :class:`control.clock.SimClock` (``run_for``), so fast deterministic tests
+and live use share one code path.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from control import controller as ctl
+from control.clock import Clock
+from control.rig.base import Command, Reading, Rig, RigLostError, RigState, safe_command
+from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec
+from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
+from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
+from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
+
+__all__ = ["Runtime"]
+
+_MODES = list(Mode)
+#: Lateness histogram edges, s: 1 us to 100 ms, log-spaced.
+_LATE_EDGES = list(np.logspace(-6, -1, 201))
+
+
+class _LatenessHistogram:
+    """Percentiles of tick lateness without storing every tick (O(1) per tick)."""
+
+    def __init__(self) -> None:
+        self.counts = [0] * (len(_LATE_EDGES) + 1)
+        self.n = 0
+
+    def add(self, late_s: float) -> None:
+        self.counts[bisect.bisect(_LATE_EDGES, late_s)] += 1
+        self.n += 1
+
+    def fraction_above(self, late_s: float) -> float:
+        """Fraction of ticks later than ``late_s`` (to the histogram's resolution)."""
+        if self.n == 0:
+            return 0.0
+        i = bisect.bisect(_LATE_EDGES, late_s)
+        return sum(self.counts[i + 1 :]) / self.n
+
+    def percentile(self, p: float) -> float:
+        if self.n == 0:
+            return 0.0
+        target = p / 100.0 * self.n
+        acc = 0
+        for i, c in enumerate(self.counts):
+            acc += c
+            if acc >= target:
+                return _LATE_EDGES[min(i, len(_LATE_EDGES) - 1)]
+        return _LATE_EDGES[-1]
+
+
+class Runtime:
+    """The 1 kHz controller loop and its facade.
+
+    Parameters
+    ----------
+    rig
+        Any :class:`control.rig.base.Rig`; configured and activated by :meth:`start`
+        or :meth:`run_for`.
+    params
+        Controller parameters (:class:`control.controller.ControllerParams`).
+    clock
+        :class:`control.clock.WallClock` for live use, :class:`control.clock.SimClock`
+        for simulated time.
+    rate_hz
+        Loop rate (default 1 kHz).
+    limits
+        Safety limits; defaults derive the workspace box from the RBF grid.
+    on_target
+        Called as ``on_target(target (4,), t_s, duration_s)`` whenever the reaching game
+        shows a target (the composition root hands it to the simulated patient).
+    snapshot_every
+        Publish a snapshot every this many ticks (and on every mode change).
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        params: ctl.ControllerParams,
+        clock: Clock,
+        rate_hz: float = 1000.0,
+        limits: SafetyLimits | None = None,
+        on_target: Callable[[np.ndarray, float, float], None] | None = None,
+        snapshot_every: int = 10,
+        telemetry_capacity: int = 20_000,
+    ) -> None:
+        if rate_hz <= 0:
+            raise ValueError("rate_hz must be positive")
+        self.rig = rig
+        self.params = params
+        self.clock = clock
+        self.period_s = 1.0 / rate_hz
+        self.supervisor = Supervisor(limits or ctl.default_limits(params))
+        self.on_target = on_target
+        self.snapshot_every = max(1, snapshot_every)
+        self.ring = TelemetryRing(telemetry_capacity)
+        self._mailbox: collections.deque[tuple[str, Any]] = collections.deque()
+        self._events: collections.deque[Event] = collections.deque(maxlen=10_000)
+        self._event_seq = 0
+        self.mode = Mode.INACTIVE
+        self.task: Task | None = None
+        self.task_spec: TaskSpec | None = None
+        self.state: ctl.ControllerState | None = None
+        self.last_trip: Trip | None = None
+        self._tick = 0
+        self._t_next: float | None = None
+        self._late = _LatenessHistogram()
+        self._overruns = 0
+        self._longest_tick_s = 0.0
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._snapshot: Snapshot | None = None
+        self._last_reading: Reading | None = None
+        self._seq = 0
+        self._last_tick_start = 0.0
+
+    # ------------------------------------------------------------------ lifecycle
+    def _ensure_rig(self) -> None:
+        if self.rig.state in (RigState.UNCONFIGURED, RigState.LOST):
+            self.rig.configure()
+        if self.rig.state is RigState.INACTIVE:
+            self.rig.activate()
+
+    def start(self) -> None:
+        """Run the loop in its own thread on the runtime's clock (live use)."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._ensure_rig()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="pneuwrex-loop", daemon=True)
+        self._thread.start()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread (if any), vent the rig and release it."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+        try:
+            self.rig.deactivate()
+        finally:
+            self.rig.close()
+
+    def _run(self) -> None:
+        while self._running.is_set():
+            self.tick()
+
+    def run_for(self, duration_s: float) -> None:
+        """Run ticks in the caller's thread for ``duration_s`` of the runtime's clock."""
+        self._ensure_rig()
+        n = round(duration_s / self.period_s)
+        for _ in range(n):
+            self.tick()
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self) -> None:
+        """One tick of the loop (see the module docstring)."""
+        clock = self.clock
+        if self._t_next is None:
+            self._t_next = clock.now()
+        clock.sleep_until(self._t_next)
+        t_start = clock.now()
+        self._last_tick_start = t_start
+        lateness = t_start - self._t_next
+        self._late.add(lateness)
+        if lateness > 0.5 * self.period_s:
+            self._overruns += 1
+        self._drain_mailbox()
+
+        trip: Trip | None = None
+        try:
+            reading = self.rig.read()
+        except RigLostError as exc:
+            reading = self._last_reading
+            trip = Trip(Rule.RIG_LOST, "rig lost", {"error": str(exc)})
+        if reading is None:  # lost before the first reading: nothing to estimate
+            self._enter_fault(trip or Trip(Rule.RIG_LOST, "rig lost", {}))
+            self._advance(t_start)
+            return
+        self._last_reading = reading
+        if trip is None:
+            trip = self.supervisor.check_reading(reading)
+        if trip is None and self.mode is Mode.ACTIVE:
+            trip = self.supervisor.check_timing(lateness, self.period_s)
+
+        t_s = self._t_next
+        if self.state is None:
+            self.state = ctl.initial_state(self.params, reading)
+        active = self.mode is Mode.ACTIVE and trip is None and self.task is not None
+        ref = self._reference(t_s) if active else self._observe_ref()
+        u, self.state = ctl.step(reading, ref, self.state, self.params, self.period_s)
+        if active:
+            s = self.state
+            trip = self.supervisor.check_outputs(
+                s.x_hat, s.xd_hat, s.F_des, s.f_des, s.dF_des, s.a_hat.ravel(),
+                self.task.position_task,
+            )
+        if trip is not None:
+            self._enter_fault(trip)
+        if self.mode is not Mode.ACTIVE:
+            u = safe_command(0, self.rig.info.n_chambers).u_spool_v
+        self._seq += 1
+        self.rig.write(Command(self._seq, u))
+        self._record(t_s, u, ref)
+        if active and self.task is not None and self.task.finished(t_s):
+            self._stop_task("finished")
+        self._tick += 1
+        if self._tick % self.snapshot_every == 0:
+            self._publish()
+        self._advance(t_start)
+
+    def _advance(self, t_start: float) -> None:
+        took = self.clock.now() - t_start
+        if took > self._longest_tick_s:
+            self._longest_tick_s = took
+        self._t_next += self.period_s
+        # After a long stall do not try to catch up tick by tick: skip ahead.
+        now = self.clock.now()
+        if now - self._t_next > 10 * self.period_s:
+            self._t_next = now
+
+    def _observe_ref(self) -> Reference:
+        s = self.state
+        x = s.x_hat if s is not None else np.zeros(4)
+        return Reference(RefMode.OBSERVE, x, np.zeros(4), np.zeros(4), adapt=False)
+
+    def _reference(self, t_s: float) -> Reference:
+        assert self.task is not None and self.state is not None
+        return self.task.reference(t_s, self.state.x_hat)
+
+    def _record(self, t_s: float, u: np.ndarray, ref: Reference) -> None:
+        s = self.state
+        row = self.ring.row()
+        row[COLUMN_SLICES["t_s"]] = t_s
+        row[COLUMN_SLICES["x_hat"]] = s.x_hat
+        row[COLUMN_SLICES["xd_hat"]] = s.xd_hat
+        row[COLUMN_SLICES["x_des"]] = ref.x_d
+        row[COLUMN_SLICES["xd_des"]] = ref.xd_d
+        row[COLUMN_SLICES["F_des"]] = s.F_des
+        row[COLUMN_SLICES["f_des"]] = s.f_des
+        row[COLUMN_SLICES["f_meas"]] = s.f_meas
+        n = u.shape[0]
+        row[COLUMN_SLICES["p_chamber_pa"].start : COLUMN_SLICES["p_chamber_pa"].start + n] = (
+            self._last_reading.p_chamber_pa
+        )
+        row[COLUMN_SLICES["u_spool_v"].start : COLUMN_SLICES["u_spool_v"].start + n] = u
+        row[COLUMN_SLICES["leak_hat_kg_s"].start : COLUMN_SLICES["leak_hat_kg_s"].start + n] = (
+            s.leak_hat
+        )
+        row[COLUMN_SLICES["mode"]] = _MODES.index(self.mode)
+        row[COLUMN_SLICES["supervisor_ok"]] = 0.0 if self.last_trip else 1.0
+        self.ring.commit()
+
+    # ------------------------------------------------------------------ mode changes
+    def _emit(self, kind: str, data: dict[str, Any]) -> None:
+        self._event_seq += 1
+        self._events.append(Event(self._event_seq, self._t_next or 0.0, kind, data))
+
+    def _enter_fault(self, trip: Trip) -> None:
+        self.rig.safe_state()
+        if self.mode in (Mode.FAULT, Mode.ESTOPPED):
+            return
+        self.last_trip = trip
+        self.mode = Mode.FAULT
+        self.task = None
+        self._emit("trip", {"rule": trip.rule.name.lower(), "message": trip.message,
+                            **trip.values})
+        self._publish()
+
+    def _start_task(self, spec: TaskSpec) -> None:
+        if self.mode in (Mode.FAULT, Mode.ESTOPPED):
+            self._emit("refused", {"command": "start", "reason": f"runtime is {self.mode.value}"})
+            return
+        ctx = TaskContext(self.params.origin, self._emit, self.on_target)
+        try:
+            task = make_task(spec, ctx)
+        except ValueError as exc:
+            self._emit("refused", {"command": "start", "reason": str(exc)})
+            return
+        assert self.state is not None or self._last_reading is None
+        x_hat = self.state.x_hat if self.state is not None else self.params.origin
+        task.start(self._t_next or 0.0, x_hat)
+        self.task, self.task_spec = task, spec
+        self.mode = Mode.ACTIVE
+        self._emit("task_started", {"kind": spec.kind, "options": _jsonable(spec.options)})
+        self._publish()
+
+    def _stop_task(self, why: str = "stopped") -> None:
+        if self.task is not None:
+            self._emit("task_stopped", {"kind": self.task.kind, "why": why})
+        self.task = None
+        if self.mode is Mode.ACTIVE:
+            self.mode = Mode.INACTIVE
+        self.rig.safe_state()
+        self._publish()
+
+    def _drain_mailbox(self) -> None:
+        while self._mailbox:
+            cmd, arg = self._mailbox.popleft()
+            if cmd == "estop":
+                self.rig.safe_state()
+                self.task = None
+                if self.mode is not Mode.ESTOPPED:
+                    self.mode = Mode.ESTOPPED
+                    self._emit("estop", {"reason": arg})
+                self._publish()
+            elif cmd == "reset":
+                if self.mode in (Mode.FAULT, Mode.ESTOPPED):
+                    self.mode = Mode.INACTIVE
+                    self.last_trip = None
+                    self.supervisor.reset()
+                    self._emit("reset", {})
+                    self._publish()
+            elif cmd == "start":
+                self._start_task(arg)
+            elif cmd == "stop":
+                self._stop_task()
+            elif cmd == "params":
+                try:
+                    self.params = ctl.update_params(self.params, arg)
+                    self._emit("params", {"changes": _jsonable(arg)})
+                except ValueError as exc:
+                    self._emit("refused", {"command": "params", "reason": str(exc)})
+            elif cmd == "import":
+                self.state = ctl.import_learned(self.state, self.params, arg)
+                self._emit("learned_imported", {})
+
+    # ------------------------------------------------------------------ facade
+    def start_task(self, task: TaskSpec) -> None:
+        self._mailbox.append(("start", task))
+
+    def stop_task(self) -> None:
+        self._mailbox.append(("stop", None))
+
+    def estop(self, reason: str = "operator") -> None:
+        self._mailbox.append(("estop", reason))
+
+    def reset(self) -> None:
+        self._mailbox.append(("reset", None))
+
+    def set_params(self, changes: dict[str, Any]) -> None:
+        ctl.update_params(self.params, changes)  # validate now so the caller hears of errors
+        self._mailbox.append(("params", dict(changes)))
+
+    def import_learned(self, data: dict[str, Any]) -> None:
+        ctl.check_learned(data)  # refuse bad data in the caller's thread
+        self._mailbox.append(("import", data))
+
+    def export_learned(self) -> dict[str, Any]:
+        state = self.state  # the loop replaces, never mutates, the state's arrays
+        return ctl.export_learned(state, self.params)
+
+    def snapshot(self) -> Snapshot:
+        snap = self._snapshot
+        if snap is None:
+            self._publish()
+            snap = self._snapshot
+        return snap
+
+    def telemetry_since(self, t_s: float) -> dict[str, np.ndarray]:
+        return self.ring.since(t_s)
+
+    def events_since(self, seq: int) -> list[Event]:
+        return [e for e in list(self._events) if e.seq > seq]
+
+    def loop_stats(self) -> LoopStats:
+        h = self._late
+        return LoopStats(
+            ticks=self._tick,
+            period_s=self.period_s,
+            late_p50_s=h.percentile(50),
+            late_p99_s=h.percentile(99),
+            late_p999_s=h.percentile(99.9),
+            overruns=self._overruns,
+            longest_tick_s=self._longest_tick_s,
+        )
+
+    def _publish(self) -> None:
+        s = self.state
+        r = self._last_reading
+        z4 = np.zeros(4)
+        n = self.rig.info.n_chambers
+        snap = Snapshot(
+            t_s=self._t_next or 0.0,
+            tick=self._tick,
+            mode=self.mode,
+            task=self.task.kind if self.task is not None else None,
+            x_hat=s.x_hat.copy() if s else z4,
+            xd_hat=s.xd_hat.copy() if s else z4,
+            x_des=self.ring.latest(1)[0, COLUMN_SLICES["x_des"]].copy()
+            if self.ring.count
+            else z4,
+            q=s.q.copy() if s else z4,
+            F_des=s.F_des.copy() if s else z4,
+            f_des=s.f_des.copy() if s else z4,
+            f_meas=s.f_meas.copy() if s else z4,
+            p_chamber_pa=np.array(r.p_chamber_pa, dtype=float) if r else np.zeros(n),
+            u_spool_v=self.ring.latest(1)[0, COLUMN_SLICES["u_spool_v"]][:n].copy()
+            if self.ring.count
+            else np.zeros(n),
+            leak_hat_kg_s=s.leak_hat.copy() if s else np.zeros(n),
+            supervisor="ok" if self.last_trip is None else self.last_trip.message,
+            loop=self.loop_stats(),
+            game=self.task.game() if self.task is not None else None,
+        )
+        self._snapshot = snap
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+        """Live use only: poll until ``predicate()`` holds (tests and scripts)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.002)
+        return predicate()
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
