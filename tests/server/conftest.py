@@ -10,12 +10,18 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import pytest
-from sqlalchemy import create_engine, text
+from argon2 import PasswordHasher
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, func, select, text
 
+import server.security
+from server.config import Settings
 from server.db import make_engine
-from server.models import Base
+from server.main import create_app
+from server.models import Base, Clinic, User
 
 PG_HOST = "127.0.0.1:5432"
 _pg_cache: dict[str, str | None] = {}
@@ -113,3 +119,97 @@ def empty_db_url(
     url = create_pg_database(name)
     yield url
     drop_pg_database(name)
+
+
+# --- app, users and clients ---------------------------------------------------------------
+
+
+PASSWORD = "correct-horse-battery"
+
+
+@pytest.fixture(autouse=True)
+def _fast_argon2(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Cheap argon2 parameters in tests (production keeps argon2-cffi's defaults)."""
+    monkeypatch.setattr(
+        server.security, "_hasher", PasswordHasher(time_cost=1, memory_cost=1024, parallelism=1)
+    )
+
+
+@dataclass
+class World:
+    """An app with two clinics: clinician ``a`` and admin ``admin`` in A, clinician ``b`` in B."""
+
+    app: object
+    client: TestClient
+    tokens: dict[str, str]
+    ids: dict[str, int]
+
+    def h(self, who: str) -> dict[str, str]:
+        """Authorization header of user ``who``."""
+        return {"Authorization": f"Bearer {self.tokens[who]}"}
+
+    def db(self):
+        return self.app.state.session_factory()
+
+    def count(self, model: type) -> int:
+        with self.db() as db:
+            return int(db.scalar(select(func.count()).select_from(model)) or 0)
+
+
+def seed_users(app) -> dict[str, int]:
+    """Clinics A and B with users a (clinician), admin (admin) in A and b (clinician) in B."""
+    ids: dict[str, int] = {}
+    with app.state.session_factory() as db:
+        ca, cb = Clinic(name="Clinic A"), Clinic(name="Clinic B")
+        db.add_all([ca, cb])
+        db.flush()
+        for key, clinic, role in (
+            ("a", ca, "clinician"),
+            ("admin", ca, "admin"),
+            ("b", cb, "clinician"),
+        ):
+            u = User(
+                clinic_id=clinic.id,
+                email=f"{key}@example.org",
+                password_hash=server.security.hash_password(PASSWORD),
+                role=role,
+            )
+            db.add(u)
+            db.flush()
+            ids[key] = u.id
+        ids["clinic_a"], ids["clinic_b"] = ca.id, cb.id
+        db.commit()
+    return ids
+
+
+def make_world(db_url: str, runtime=None, **settings) -> World:
+    app = create_app(Settings(database_url=db_url, **settings), runtime)
+    client = TestClient(app)
+    client.__enter__()
+    ids = seed_users(app)
+    tokens = {}
+    for key in ("a", "admin", "b"):
+        r = client.post(
+            "/api/v1/auth/login", json={"email": f"{key}@example.org", "password": PASSWORD}
+        )
+        assert r.status_code == 200, r.text
+        tokens[key] = r.json()["access_token"]
+    return World(app, client, tokens, ids)
+
+
+@pytest.fixture
+def world(db_url: str) -> Iterator[World]:
+    """The two-clinic app without a runtime."""
+    w = make_world(db_url)
+    yield w
+    w.client.__exit__(None, None, None)
+
+
+PATIENT = {
+    "code": "P-001",
+    "affected_side": "left",
+    "upper_arm_length_m": 0.30,
+    "shoulder_offset_m": 0.12,
+    "arm_weight_n": 35.0,
+    "notes": "",
+}
