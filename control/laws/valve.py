@@ -702,14 +702,29 @@ def _points_arrays(
     return direction, values[:, 0], values[:, 1], values[:, 2], np.abs(values[:, 3])
 
 
+def _well_posed(
+    direction: np.ndarray,
+    p_c: np.ndarray,
+    p_s: np.ndarray,
+    p_exhaust_pa: float,
+    min_dp_pa: float,
+) -> np.ndarray:
+    """Points whose pressure drop across the valve is at least ``min_dp_pa``."""
+    dp = np.where(direction == "in", p_s - p_c, p_c - p_exhaust_pa)
+    return dp >= min_dp_pa
+
+
 def rms_voltage_error(
-    vmap: ValveMap, points: Sequence[tuple[str, float, float, float, float]]
+    vmap: ValveMap,
+    points: Sequence[tuple[str, float, float, float, float]],
+    min_dp_pa: float = 0.0,
 ) -> float:
     """RMS difference between measured spool voltages and the map's, V.
 
     ``points`` as in :func:`map_from_points`; each point is predicted in its own
     direction with :func:`predict_voltage` (floored and saturated, as the controller
-    would command it).
+    would command it). Points with a pressure drop across their valve below
+    ``min_dp_pa`` are left out, as in :func:`map_from_points`.
     """
     direction, u_v, p_c, p_s, m = _points_arrays(points)
     err = np.empty_like(u_v)
@@ -717,7 +732,10 @@ def rms_voltage_error(
         sel = direction == d
         if sel.any():
             err[sel] = predict_voltage(vmap, d, m[sel], p_c[sel], p_s[sel]) - u_v[sel]
-    return float(np.sqrt(np.mean(err**2)))
+    keep = _well_posed(direction, p_c, p_s, vmap.p_exhaust_pa, min_dp_pa)
+    if not keep.any():
+        raise ValueError(f"no point has a pressure drop of {min_dp_pa:g} Pa or more")
+    return float(np.sqrt(np.mean(err[keep] ** 2)))
 
 
 def map_from_points(
@@ -729,6 +747,7 @@ def map_from_points(
     expo0_in: Sequence[float] | None = None,
     expo0_out: Sequence[float] | None = None,
     p_exhaust_pa: float = P_ATM_PA,
+    min_dp_pa: float = 0.0,
     metadata: dict[str, Any] | None = None,
 ) -> tuple[ValveMap, dict[str, Any]]:
     """Fit a whole valve map (eqs. 20-22 and 24) to measured points.
@@ -747,6 +766,11 @@ def map_from_points(
         First guesses of q and r (default all 1.0).
     p_exhaust_pa
         Exhaust pressure of the outflow ratio, Pa absolute.
+    min_dp_pa
+        Leave out points whose pressure drop across the valve (``p_supply - p_c``
+        inflow, ``p_c - p_exhaust`` outflow) is below this, Pa. Near zero drop the
+        flow is set by the pressures, not the spool, and a transducer error of a kPa
+        moves the voltage the map needs by volts; such points only add noise.
     metadata
         Extra metadata to store in the map (provenance, raw points).
 
@@ -754,12 +778,15 @@ def map_from_points(
     -------
     (ValveMap, dict)
         The map and a report: per direction ``rms_v``, ``iterations``, ``converged``,
-        ``n_points``, and ``rms_v`` over all points.
+        ``n_points``, ``n_excluded``, and ``rms_v`` over all fitted points.
     """
     direction, u_v, p_c, p_s, m = _points_arrays(points)
+    keep = _well_posed(direction, p_c, p_s, p_exhaust_pa, min_dp_pa)
     fits: dict[str, SurfaceFit] = {}
+    excluded: dict[str, int] = {}
     for d, unit, guess in (("in", flow_unit_in, expo0_in), ("out", flow_unit_out, expo0_out)):
-        sel = direction == d
+        excluded[d] = int(np.sum((direction == d) & ~keep))
+        sel = (direction == d) & keep
         offset = u_v[sel] - U_CENTRE_V if d == "in" else U_CENTRE_V - u_v[sel]
         fits[d] = fit_surface(
             d,
@@ -777,9 +804,11 @@ def map_from_points(
             "iterations": f.iterations,
             "converged": f.converged,
             "n_points": f.n_points,
+            "n_excluded": excluded[d],
         }
         for d, f in fits.items()
     }
+    report["min_dp_pa"] = min_dp_pa
     vmap = ValveMap(
         name=name,
         inflow=fits["in"].surface,
@@ -787,7 +816,7 @@ def map_from_points(
         p_exhaust_pa=p_exhaust_pa,
         metadata=dict(metadata or {}),
     )
-    report["rms_v"] = rms_voltage_error(vmap, points)
+    report["rms_v"] = rms_voltage_error(vmap, points, min_dp_pa)
     vmap = replace(vmap, metadata={**vmap.metadata, "fit": report})
     return vmap, report
 
