@@ -1,0 +1,116 @@
+"""Metrics on synthetic signals whose answers are known in closed form."""
+
+import math
+
+import numpy as np
+import pytest
+
+from control.experiments import metrics as m
+
+DT = 1e-3
+
+
+def _t(seconds: float) -> np.ndarray:
+    return np.arange(round(seconds / DT)) * DT
+
+
+def test_delay_of_a_sine_delayed_by_5_ms_is_5_ms():
+    t = _t(4.0)
+    truth = 0.025 * np.sin(2 * math.pi * 1.0 * t)
+    late = 0.025 * np.sin(2 * math.pi * 1.0 * (t - 0.005))
+    lag, noise = m.lag_and_noise(late, truth, DT)
+    assert lag * 1e3 == pytest.approx(5.0, abs=0.05)
+    assert noise == pytest.approx(0.0, abs=1e-9)
+
+
+def test_fractional_delay_is_refined_below_a_sample():
+    t = _t(4.0)
+    truth = np.sin(2 * math.pi * 2.0 * t)
+    late = np.sin(2 * math.pi * 2.0 * (t - 0.0025))
+    assert m.delay_s(late, truth, DT) == pytest.approx(0.0025, abs=1e-4)
+
+
+def test_a_lead_is_a_negative_delay():
+    t = _t(4.0)
+    truth = np.sin(2 * math.pi * t)
+    early = np.sin(2 * math.pi * (t + 0.003))
+    assert m.delay_s(early, truth, DT) == pytest.approx(-0.003, abs=1e-4)
+
+
+def test_noise_of_white_noise_added_to_a_delayed_copy_is_its_sigma():
+    rng = np.random.default_rng(3)
+    t = _t(20.0)
+    truth = 0.05 * np.sin(2 * math.pi * 0.7 * t)
+    y = 0.05 * np.sin(2 * math.pi * 0.7 * (t - 0.010)) + 1e-4 * rng.standard_normal(t.size)
+    lag, noise = m.lag_and_noise(y, truth, DT)
+    assert lag == pytest.approx(0.010, abs=3e-4)
+    assert noise == pytest.approx(1e-4, rel=0.03)
+
+
+def test_amplitude_ratio_and_phase_of_a_known_sinusoid():
+    t = _t(3.0)
+    f = 4.0
+    ref = 25.0 * np.sin(2 * math.pi * f * t)
+    y = 3.0 + 20.0 * np.sin(2 * math.pi * f * t - math.radians(30.0))
+    ratio, lag = m.amplitude_phase(t, y, ref, f)
+    assert ratio == pytest.approx(0.8, rel=1e-9)
+    assert lag == pytest.approx(30.0, abs=1e-6)
+
+
+def test_phase_lead_is_negative_and_wraps():
+    t = _t(2.0)
+    ref = np.cos(2 * math.pi * t)
+    y = np.cos(2 * math.pi * t + math.radians(200.0))  # a lead of 200 deg = lag of 160
+    _, lag = m.amplitude_phase(t, y, ref, 1.0)
+    assert lag == pytest.approx(160.0, abs=1e-6)
+    y2 = np.cos(2 * math.pi * t + math.radians(10.0))
+    assert m.amplitude_phase(t, y2, ref, 1.0)[1] == pytest.approx(-10.0, abs=1e-6)
+
+
+def test_rms_of_constant_and_of_vectors():
+    assert m.rms(np.full(100, -3.0)) == pytest.approx(3.0)
+    e = np.tile([3.0, 4.0, 0.0], (10, 1))
+    assert m.rms(e) == pytest.approx(5.0)
+    # RMS of a sine of amplitude A is A / sqrt(2)
+    t = _t(1.0)
+    assert m.rms(2.0 * np.sin(2 * math.pi * 5 * t)) == pytest.approx(2.0 / math.sqrt(2), rel=1e-6)
+
+
+def test_control_effort_of_a_ramp_and_a_square_wave():
+    n = 1001
+    ramp = np.column_stack([np.linspace(0, 1, n), np.zeros(n)])  # 1 V over 1 s, one valve still
+    assert m.control_effort_v_s(ramp, DT) == pytest.approx(0.5)
+    sq = np.tile([[0.0], [1.0]], (50, 1))  # toggles 1 V every sample
+    assert m.control_effort_v_s(sq, DT) == pytest.approx(1000.0)
+
+
+def test_zero_crossing_error_sees_only_the_crossings():
+    t = _t(2.0)
+    f = 1.0
+    fd = 25.0 * np.sin(2 * math.pi * f * t)
+    # an error of 2 N only where |phase from a crossing| < 5 deg, else 7 N
+    phase = np.mod(2 * math.pi * f * t, math.pi)
+    near = (phase < math.radians(5)) | (phase > math.pi - math.radians(5))
+    meas = fd + np.where(near, 2.0, 7.0)
+    # a window of +/- 1 % of a period (3.6 deg) falls inside the 2 N band
+    assert m.zero_crossing_error(t, meas, fd, f, half_width_frac=0.01) == pytest.approx(2.0)
+    assert m.force_tracking(t, meas, fd, f)["rms_force_error_n"] > 6.0
+
+
+def test_window_mask_and_map_agreement():
+    t = _t(10.0)
+    assert int(m.window(t, 8.0).sum()) == 2000
+    assert int(m.window(t, None, 1.0).sum()) == 1000
+    rng = np.random.default_rng(0)
+    true = rng.standard_normal((30, 3))
+    corr, err = m.map_agreement(2.0 * true, true)
+    assert corr == pytest.approx(1.0)
+    assert err == pytest.approx(m.rms(true))
+    corr, _ = m.map_agreement(-true, true)
+    assert corr == pytest.approx(-1.0)
+
+
+def test_effective_stiffness_matches_the_paper_arithmetic():
+    # 40 N over 109 N/m is about 37 cm (paper, section 2)
+    assert m.effective_stiffness(40.0, 40.0 / 109.0) == pytest.approx(109.0)
+    assert 40.0 / 109.0 == pytest.approx(0.37, abs=0.005)
