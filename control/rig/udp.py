@@ -83,6 +83,9 @@ class UdpRigStats:
     last_rx_s: float = math.nan  #: when the newest valid READING was taken off the socket
     lost_at_s: float = math.nan  #: when the driver declared the rig LOST
     lost_reason: str = ""
+    #: time between the read() that declared LOST and the read() before it: the part
+    #: of the detection delay that is the caller's (a stalled loop), not the driver's
+    lost_poll_gap_s: float = math.nan
 
 
 class UdpRig:
@@ -150,6 +153,8 @@ class UdpRig:
         self._tx_seq = 0
         self._last_tx_s = -math.inf
         self._last: Reading | None = None
+        self._prev_read_s = math.nan
+        self._read_gap_s = math.nan
         self._counts = (self.info.n_joints, self.info.n_accel, self.info.n_chambers)
         self._reset_tracking()
 
@@ -222,7 +227,8 @@ class UdpRig:
             self._wait(0.005)
             self._drain(self.clock.now())
         self._state = RigState.INACTIVE
-        self._heartbeat_if_idle(self.clock.now(), force=True)
+        self._prev_read_s = self.clock.now()
+        self._heartbeat_if_idle(self._prev_read_s, force=True)
 
     def activate(self) -> None:
         """INACTIVE -> ACTIVE: tell the bridge to apply commands (valves start at 0 V)."""
@@ -277,6 +283,8 @@ class UdpRig:
         if self._state is RigState.UNCONFIGURED or self._last is None:
             raise RuntimeError("read() on an unconfigured rig: configure() first")
         now = self.clock.now()
+        self._read_gap_s = now - self._prev_read_s
+        self._prev_read_s = now
         fresh = self._drain(now)
         st = self.stats
         if fresh and st.bridge_status & proto.Status.WATCHDOG_TRIPPED:
@@ -426,6 +434,7 @@ class UdpRig:
         self._state = RigState.LOST
         self.stats.lost_at_s = now
         self.stats.lost_reason = reason
+        self.stats.lost_poll_gap_s = self._read_gap_s
         # Best effort: the bridge's own watchdog vents anyway once we fall silent.
         self._send_command(np.full(proto.N_COMMAND_VALVES, SAFE_VOLTAGE_V),
                            proto.COMMAND_FLAG_SAFE_STATE)
