@@ -94,6 +94,7 @@ class EmulatorStats:
     readings_sent: int = 0
     host_packets: int = 0
     host_rejected: int = 0  #: host datagrams that failed a check
+    host_out_of_order: int = 0  #: host packets not newer than the last one (dropped)
     commands_applied: int = 0
     overruns: int = 0
     injected: collections.Counter[str] = field(default_factory=collections.Counter)
@@ -194,6 +195,7 @@ class EmulatorServer:
         self._sock.setblocking(False)
         self._state = BridgeState.IDLE
         self._host_addr: tuple[str, int] | None = None
+        self._host_seq = 0  # seq of the newest host packet accepted
         self._tripped_at_s = math.nan
         self._seq = 0  # READING seq (u32 on the wire)
         self._ctl_seq = 0  # CONFIG, HEARTBEAT, REJECT seq
@@ -357,6 +359,12 @@ class EmulatorServer:
             return
         if self._state is BridgeState.TRIPPED:
             return  # only a HELLO clears a trip
+        # Host packets must come in order: a late COMMAND must not undo a newer one.
+        d = (h.seq - self._host_seq) & 0xFFFF_FFFF
+        if d == 0 or d >= 1 << 31:
+            st.host_out_of_order += 1
+            return
+        self._host_seq = h.seq
         st.host_packets += 1
         st.last_host_rx_s = now
         host_active = bool(h.flags & proto.COMMAND_FLAG_HOST_ACTIVE)
@@ -402,6 +410,7 @@ class EmulatorServer:
             return
         self.watchdog_s = wd_ms / 1000.0
         self._host_addr = addr
+        self._host_seq = h.seq
         self._go(BridgeState.INACTIVE)
         self._status_extra = 0
         st.host_packets += 1

@@ -7,6 +7,7 @@ emulator's trip log), and every wait is a bounded loop that stops by itself.
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -281,3 +282,73 @@ def test_make_rig_serves_a_mock_on_request():
     from control.clock import WallClock
 
     assert isinstance(make_rig(WallClock(), mock=True), MockRig)
+
+
+class RawHost:
+    """A host written with a bare socket, to test the bridge's side of the protocol."""
+
+    def __init__(self, em: EmulatorServer) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(2.0)
+        self.addr = em.address
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendto(data, self.addr)
+
+    def recv_until(self, ptype: proto.PacketType, version: int = 1) -> proto.Packet:
+        while True:
+            pkt = proto.unpack(self.sock.recv(2048), version=version)
+            if pkt.header.ptype is ptype:
+                return pkt
+
+    def status_after(self, em: EmulatorServer, cmd_seq: int) -> int:
+        """Status word of the first READING that reports ``cmd_seq`` as applied or later."""
+        for _ in range(2000):
+            pkt = self.recv_until(proto.PacketType.READING)
+            if pkt.body.cmd_seq >= cmd_seq:
+                return pkt.body.status
+        raise AssertionError("the bridge never reported the command")
+
+
+def test_bridge_drops_late_commands_and_flags_bad_ones(emulator):
+    em = emulator(watchdog_s=1.0)
+    host = RawHost(em)
+    try:
+        host.send(proto.pack_hello(1, 0, proto.HelloBody(77, 1000, 0)))
+        cfg = host.recv_until(proto.PacketType.CONFIG).body
+        assert (cfg.nonce, cfg.watchdog_ms, cfg.reading_rate_hz, cfg.kind) == (
+            77, 1000, 1000, "arm")
+        on = proto.COMMAND_FLAG_HOST_ACTIVE
+        host.send(proto.pack_command(5, 0, np.full(8, 6.0), on))
+        host.send(proto.pack_command(4, 0, np.full(8, 9.0), on))  # older: dropped
+        status = host.status_after(em, 5)
+        assert status & proto.Status.ACTIVE and not status & proto.Status.SAFE
+        assert wait_for(lambda: em.stats.host_out_of_order == 1)
+        np.testing.assert_array_equal(em.u_applied_v, np.full(8, 6.0))
+
+        host.send(proto.pack_command(6, 0, np.array([12.0, -1.0, 5, 5, 5, 5, 5, 5]), on))
+        assert host.status_after(em, 6) & proto.Status.CMD_CLIPPED
+        np.testing.assert_array_equal(em.u_applied_v, [10.0, 0.0, 5, 5, 5, 5, 5, 5])
+
+        host.send(proto.pack_command(7, 0, np.array([np.nan, 5, 5, 5, 5, 5, 5, 5]), on))
+        assert wait_for(lambda: np.all(em.u_applied_v == 0.0))  # NaN: vent, do not guess
+        host.send(proto.pack_heartbeat(8, 0, proto.HeartbeatBody(0, 0), flags=0))
+        assert wait_for(lambda: em.state is BridgeState.INACTIVE)  # host said INACTIVE
+    finally:
+        host.sock.close()
+
+
+def test_bridge_answers_a_hello_of_another_version_with_its_own(emulator):
+    em = emulator()
+    host = RawHost(em)
+    try:
+        host.send(proto.pack_hello(1, 0, proto.HelloBody(0xBEEF, 50, 0), version=9))
+        data = host.sock.recv(2048)
+        assert proto.peek(data) == (1, proto.PacketType.REJECT)
+        rej = proto.unpack(data).body
+        assert (rej.code, rej.version_min, rej.version_max, rej.nonce) == (
+            proto.RejectCode.VERSION, 1, 1, 0xBEEF)
+        assert em.state is BridgeState.IDLE
+    finally:
+        host.sock.close()
