@@ -110,6 +110,10 @@ class ControllerState:
     f_des = property(lambda self: self._get("f_des"))
     f_meas = property(lambda self: self._get("f_meas"))
     mdot = property(lambda self: self._get("mdot"))
+    #: The baselines computed beside the estimator from the same samples (Fig. 10):
+    #: the 50 Hz Butterworth position and the raw (unfiltered) position, (4,) each.
+    x_butterworth = property(lambda self: self._get("bw").reshape(4, 3)[:, 2])
+    x_raw = property(lambda self: self._get("x_prev"))
 
 
 # ---------------------------------------------------------------------------- parameters
@@ -200,7 +204,7 @@ class ControllerParams:
         dt = kw["dt"]
         alphas = np.array([geo.ACCEL_ALPHA_M_S2_PER_V] * 3
                           + [geo.ACCEL_ALPHA_M_S2_PER_V / geo.ACCEL_BASELINE_M])
-        K = estimator.axis_observer_gains(alphas, np.asarray(g.K_e, dtype=float))
+        K = estimator.axis_observer_gains(alphas, np.asarray(g.K_e, dtype=float), g.K_e_alpha_ref)
         Phi, G = estimator.discretize_observer_axes(alphas, K, dt)
         bw_b, bw_a = estimator.butterworth_coefficients(g.butterworth_cutoff_hz, dt)
         origin = np.r_[geo.RBF_GRID_CENTRE_M, geo.THETA_Z_WORK_RAD]
@@ -222,7 +226,7 @@ class ControllerParams:
 
 def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     """Scalar gains and switches in a fixed order the kernel reads by index."""
-    v = np.zeros(40)
+    v = np.zeros(44)
     v[0:4] = g.Lambda
     v[4:8] = g.K_P
     v[8:12] = g.K_D
@@ -233,7 +237,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[20] = g.Omega
     v[21] = g.Phi
     v[22] = g.leak_max_kg_s
-    v[23] = g.f_0_n
+    v[23] = g.p_0_margin_pa
     v[24] = g.delta_smooth
     v[25] = 1.0 if kw["smoothing"] else 0.0
     v[26] = 1.0 if kw["adaptation"] else 0.0
@@ -247,6 +251,10 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[34] = geo.RBF_SIGMA_M
     v[35] = phys.P_ATM_PA
     v[36] = geo.ACCEL_BASELINE_M
+    v[37] = geo.BENCH_ROD_EXTENSION_M
+    v[38] = phys.K_AIR
+    v[39] = phys.R_AIR_J_KG_K
+    v[40] = phys.T_AIR_K
     return v
 
 
@@ -415,35 +423,50 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now,
             N[o + 32 + c] = p_pa[2 * c] * cyl[c, 0] - p_pa[2 * c + 1] * cyl[c, 1] - (
                 k[35] * (cyl[c, 0] - cyl[c, 1]))
         return N, u[:n_ch]
-    ld = np.zeros(4)
-    coupling = np.zeros(4)
+    n = n_cyl
+    aA = cyl[:n, 0].copy()
+    aB = cyl[:n, 1].copy()
+    f_atm = k[35] * (aA - aB)  # atmosphere on the exposed rod (eq. 12)
+    # f_0: the least chamber force, a pressure margin above atmosphere on the rod side
+    # (eq. 13; ControllerGains.p_0_margin_pa); the cap side's least force is f_0 + f_atm.
+    f_0 = (k[35] + k[23]) * aB
+    if k[25] > 0.5:
+        fA_d, fB_d, fdA_d, fdB_d = chambers.desired_chamber_forces(f_d[:n], fd[:n], f_0,
+                                                                   f_atm, k[24])
+    else:
+        fA_d, fB_d, fdA_d, fdB_d = chambers.desired_chamber_forces_unsmoothed(
+            f_d[:n], fd[:n], f_0, f_atm)
+    fA, fB = force.chamber_forces_from_pressure(p_pa[: 2 * n], aA, aB)
+    ld = np.zeros(n)
+    coupling = np.zeros(n)
+    lc = np.empty(n)
     if is_arm:
         ld = kinematics.cylinder_rates(J_e, J_c, xd_hat)
-        coupling = kinematics.cylinder_rates(J_e, J_c, s)
+        coupling = kinematics.cylinder_rates(J_e, J_c, s)  # J_c J_e^-1 s (eq. 17)
+        lc[:] = ln[:n]
+    else:
+        lc[:] = cyl[:n, 2] + k[37]  # the bench's rod is held
+    VA, VB, VdA, VdB = force.chamber_volumes(lc, ld, cyl[:n, 2].copy(), cyl[:n, 3].copy(),
+                                             aA, aB, cyl[:n, 4].copy(), cyl[:n, 5].copy())
+    lA = leak[0 : 2 * n : 2].copy()
+    lB = leak[1 : 2 * n : 2].copy()
+    Psi = np.full(n, k[19])
+    Omega = np.full(n, k[20])
+    mA, mB = force.mass_flows(fA, fB, fA_d, fB_d, fdA_d, fdB_d, VA, VB, VdA, VdB, aA, aB,
+                              lA, lB, coupling, Psi, Omega, k[38], k[39], k[40])
+    if k[27] > 0.5:
+        ftA, ftB = force.force_errors(fA, fB, fA_d, fB_d)
+        lA, lB = force.leak_update(lA, lB, ftA, ftB, VA, VB, aA, aB, np.full(n, k[21]),
+                                   Omega, k[38], k[39], k[40], -k[22], k[22], dt)
     mdot = np.zeros(8)
-    for c in range(n_cyl):
-        aA = cyl[c, 0]
-        aB = cyl[c, 1]
-        f_atm = k[35] * (aA - aB)
-        fA_d, fB_d, fdA_d, fdB_d = chambers.chamber_force_targets(
-            f_d[c], fd[c], k[23], k[24], f_atm, k[25] > 0.5)
-        N[o + 36 + c] = fA_d
-        N[o + 40 + c] = fB_d
-        fA = p_pa[2 * c] * aA
-        fB = p_pa[2 * c + 1] * aB
-        N[o + 32 + c] = fA - fB - f_atm
-        if is_arm:
-            VA, VB, VdA, VdB = force.chamber_volumes(ln[c], ld[c], cyl[c])
-        else:
-            VA, VB, VdA, VdB = cyl[c, 4], cyl[c, 5], 0.0, 0.0
-        mA, mB, lA_dot, lB_dot = force.mass_flows(
-            fA, fB, fA_d, fB_d, fdA_d, fdB_d, VA, VB, VdA, VdB, aA, aB,
-            coupling[c], leak[2 * c], leak[2 * c + 1], k[19], k[20], k[21])
-        mdot[2 * c] = mA
-        mdot[2 * c + 1] = mB
-        if k[27] > 0.5:  # eq. (18), integrated; the bound keeps noise from winding it up
-            N[l0 + 2 * c] = min(max(leak[2 * c] + dt * lA_dot, -k[22]), k[22])
-            N[l0 + 2 * c + 1] = min(max(leak[2 * c + 1] + dt * lB_dot, -k[22]), k[22])
+    for c in range(n):
+        N[o + 32 + c] = fA[c] - fB[c] - f_atm[c]
+        N[o + 36 + c] = fA_d[c]
+        N[o + 40 + c] = fB_d[c]
+        N[l0 + 2 * c] = lA[c]
+        N[l0 + 2 * c + 1] = lB[c]
+        mdot[2 * c] = mA[c]
+        mdot[2 * c + 1] = mB[c]
     N[o + 44 : o + 52] = mdot
     # --- valve maps (eqs. 20, 24) -----------------------------------------------------
     u_ch = valve.spool_voltages(mdot[:n_ch], p_pa[:n_ch], p_supply_pa, vmap)

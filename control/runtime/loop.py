@@ -178,7 +178,8 @@ class Runtime:
     def tick(self) -> None:
         """One tick of the loop (see the module docstring)."""
         clock = self.clock
-        if self._t_next is None:
+        if self._t_next is None:  # first tick: bring the rig up, start the clock
+            self._ensure_rig()
             self._t_next = clock.now()
         clock.sleep_until(self._t_next)
         t_start = clock.now()
