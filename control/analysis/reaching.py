@@ -96,7 +96,10 @@ def ldlj(speed: np.ndarray, fs_hz: float) -> float:
     a = np.gradient(v, dt, edge_order=2)
     j = np.gradient(a, dt, edge_order=2)
     integral = float(np.trapezoid(j**2, dx=dt))
-    return -math.log((T**3 / v_peak**2) * integral)
+    dimless = (T**3 / v_peak**2) * integral if v_peak > 0.0 else 0.0
+    if not dimless > 0.0:
+        raise ValueError("LDLJ is undefined for a profile without jerk or speed")
+    return -math.log(dimless)
 
 
 def _crossing_time(t: np.ndarray, v: np.ndarray, i0: int, i1: int, thr: float) -> float:
@@ -125,6 +128,7 @@ def reach_metrics(
     shown_at_s: float | None = None,
     f_patient_n: np.ndarray | None = None,
     threshold_frac: float = 0.10,
+    min_peak_speed_m_s: float = 1e-3,
 ) -> ReachMetrics:
     """Metrics of one reach.
 
@@ -147,6 +151,9 @@ def reach_metrics(
         None unless a caller has an estimate.
     threshold_frac
         Onset/offset threshold as a fraction of the peak speed.
+    min_peak_speed_m_s
+        Below this peak speed the hand is taken as still (sensor noise, not a reach): the
+        movement metrics are None and the peak speed is reported as 0.
     """
     t = np.asarray(t_s, dtype=float)
     x = np.asarray(x_m, dtype=float).reshape(-1, 3)
@@ -177,7 +184,7 @@ def reach_metrics(
     path = float(np.sum(np.linalg.norm(np.diff(x, axis=0), axis=1)))
     path_ratio = path / distance if distance > 0.0 else None
 
-    if v_peak <= 0.0:
+    if v_peak < min_peak_speed_m_s:
         out = {**empty, "path_length_ratio": path_ratio, "peak_speed_m_s": 0.0}
         return ReachMetrics(**{**out, "mean_robot_force_n": robot_force})
 
@@ -218,7 +225,10 @@ def reach_metrics(
         tu = np.arange(t_seg[0], t_seg[-1] + 0.5 / fs, 1.0 / fs)
         vu = np.interp(tu, t_seg, seg)
         sp = sparc(vu, fs)
-        lj = ldlj(vu, fs)
+        try:
+            lj = ldlj(vu, fs)
+        except ValueError:
+            lj = None
 
     return ReachMetrics(
         speed_threshold_m_s=thr,

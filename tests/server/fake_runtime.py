@@ -45,7 +45,7 @@ class FakeRuntime:
         self.calls: list[str] = []
 
     # --- scripting -------------------------------------------------------------------
-    def _emit(self, kind: str, **data: Any) -> None:
+    def _emit(self, kind: str, /, **data: Any) -> None:
         self.events.append(Event(len(self.events) + 1, self.t_s, kind, data))
 
     def _samples(self, x: np.ndarray) -> None:

@@ -110,3 +110,13 @@ def test_degenerate_inputs_give_none_not_errors() -> None:
     assert short.peak_speed_m_s is None
     same = reach_metrics(t, still, np.zeros(3), np.zeros(3))
     assert same.path_length_ratio is None
+
+
+def test_a_still_hand_with_noise_is_not_a_reach() -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 1.0, 1 / FS)
+    x = 1e-8 * rng.normal(size=(t.size, 3))  # speeds of ~1e-5 m/s: below the 1 mm/s floor
+    m = reach_metrics(t, x, np.array([0.1, 0.0, 0.0]), np.zeros(3))
+    assert m.peak_speed_m_s == 0.0 and m.sparc is None and m.n_speed_peaks is None
+    with pytest.raises(ValueError):
+        ldlj(np.zeros(20), 100.0)
