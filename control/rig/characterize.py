@@ -20,6 +20,7 @@ constants, units, fit residuals, raw points and provenance.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import datetime as dt
 import json
@@ -42,7 +43,7 @@ from control.laws.valve import (
     rms_voltage_error,
 )
 from control.params.physical import KG_S_PER_SLPM, P_ATM_PA, U_CENTRE_V, U_MAX_V, U_MIN_V
-from control.rig.base import Command, Rig
+from control.rig.base import Command, Rig, RigLostError
 
 __all__ = [
     "CHARACTERIZED_MAP_PATH",
@@ -420,6 +421,19 @@ def _open_rig(spec: str, seed: int) -> tuple[Rig, Clock]:
     raise ValueError(f"unknown rig {spec!r} (expected 'sim' or udp://host:port)")
 
 
+def _release(rig: Rig) -> None:
+    """Safe state and close, even on a rig that has stopped answering."""
+    try:
+        rig.deactivate()
+    except Exception:
+        # A lost rig may refuse the lifecycle call; still try to vent (a real bridge's
+        # watchdog vents on its own once the host falls silent).
+        with contextlib.suppress(Exception):
+            rig.safe_state()
+    with contextlib.suppress(Exception):
+        rig.close()
+
+
 def _points_json(points: Sequence[Point]) -> list[list[Any]]:
     return [[d, u, p_c, p_s, m] for d, u, p_c, p_s, m in points]
 
@@ -441,13 +455,15 @@ def main(args: argparse.Namespace) -> int:
         else:
             rig, clock = _open_rig(args.rig, args.seed)
             cfg = SweepConfig.quick() if args.quick else SweepConfig()
-            rig.configure()
-            rig.activate()
             try:
+                rig.configure()
+                rig.activate()
                 sweep = sweep_valve_bench(rig, clock, cfg, progress=not args.no_progress)
+            except (RigLostError, RuntimeError, OSError) as exc:
+                print(f"pneuwrex characterize: rig failure: {exc}", file=sys.stderr)
+                return 1
             finally:
-                rig.deactivate()
-                rig.close()
+                _release(rig)
             points = sweep.points
             provenance["source"] = f"rig:{args.rig}"
             provenance["rig"] = rig.info.name

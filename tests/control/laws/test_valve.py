@@ -283,3 +283,14 @@ def test_bench_cases_run():
         u = fn()
         assert u.shape == (8,)
         assert np.all((u >= 0.0) & (u <= 10.0))
+
+
+@pytest.mark.parametrize("p_c_pa", [P_ATM_PA, 0.5 * P_ATM_PA, 1.0, -1e5])
+def test_outflow_at_or_below_atmosphere_stays_finite_and_saturates(p_c_pa):
+    # p_atm / p_c >= 1: the required voltage diverges; the clamp saturates it instead.
+    u = spool_voltages(
+        -np.array([1e-3, 100 * KG_S_PER_SLPM, 1.0]), np.full(3, p_c_pa), P_SUPPLY_PA, PACKED
+    )
+    assert np.all(np.isfinite(u))
+    assert np.all((u >= 0.0) & (u <= 5.0))
+    assert u[1] == 0.0 and u[2] == 0.0

@@ -18,7 +18,7 @@ from control.laws.valve import (
     spool_voltages,
 )
 from control.params.physical import KG_S_PER_SLPM, P_ATM_PA, P_SUPPLY_PA
-from control.rig.base import MockRig, Reading, RigInfo, RigState
+from control.rig.base import MockRig, Reading, RigInfo, RigLostError, RigState
 from control.rig.characterize import (
     CHARACTERIZED_MAP_PATH,
     SweepConfig,
@@ -363,3 +363,37 @@ def test_characterizing_the_simulated_bench_predicts_held_out_points(tmp_path, c
     )
     assert len(held.points) >= 20
     assert rms_voltage_error(vmap, held.points, min_dp_pa=20e3) < 0.15
+
+
+class LosingBench(StandInBench):
+    """A stand-in bench that stops answering after a number of readings."""
+
+    def __init__(self, clock: SimClock, reads_before_loss: int) -> None:
+        super().__init__(clock)
+        self.left = reads_before_loss
+
+    def read(self) -> Reading:
+        self.left -= 1
+        if self.left < 0:
+            self._state = RigState.LOST
+            raise RigLostError("stand-in bench went silent")
+        return super().read()
+
+    def deactivate(self) -> None:
+        if self._state is RigState.LOST:
+            raise RuntimeError("deactivate() on a lost rig")
+        super().deactivate()
+
+
+def test_a_lost_rig_ends_in_the_safe_state_with_exit_code_1(tmp_path, capsys, monkeypatch):
+    import control.rig.characterize as characterize
+
+    clock = SimClock()
+    bench = LosingBench(clock, reads_before_loss=500)
+    monkeypatch.setattr(characterize, "_open_rig", lambda spec, seed: (bench, clock))
+    out = tmp_path / "m.json"
+    assert run(["--rig", "sim", "--quick", "--no-progress", "--out", str(out)]) == 1
+    assert "rig failure" in capsys.readouterr().err
+    assert np.all(bench.u == 0.0)  # vented
+    assert bench.state is RigState.UNCONFIGURED
+    assert not out.exists()
