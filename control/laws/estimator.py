@@ -32,6 +32,9 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from control.params.gains import ALPHA_PAPER_M_S2_V as _ALPHA_PAPER
+from control.params.gains import K_E_PAPER
+
 __all__ = [
     "ALPHA_PAPER_M_S2_V",
     "KE_PAPER",
@@ -50,11 +53,11 @@ __all__ = [
 ]
 
 #: The paper's estimator gain K_e = [-316, 101, 5050]^T (section 2.3), for r = [delta, x,
-#: x_dot] in V, m, m/s; units V/m, 1/s, 1/s^2.
-KE_PAPER = np.array([-316.0, 101.0, 5050.0])
+#: x_dot] in V, m, m/s; units V/m, 1/s, 1/s^2 (value kept in control.params.gains).
+KE_PAPER = np.array(K_E_PAPER)
 #: ADXL320 sensitivity at 3 V supply (174 mV/g) as an acceleration scale, m/s^2 per V.
 #: The paper's K_e places its poles near -48 +/- 48j and -3.8 1/s at this value.
-ALPHA_PAPER_M_S2_V = 56.4
+ALPHA_PAPER_M_S2_V = _ALPHA_PAPER
 
 
 def observer_matrices(alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from control.laws.force import (
     leak_update,
     mass_flows,
 )
+from control.params.gains import leak_phi_for_bandwidth
 from control.params.physical import K_AIR, P_ATM_PA, R_AIR_J_KG_K, T_AIR_K
 
 K, R, T = K_AIR, R_AIR_J_KG_K, T_AIR_K
@@ -178,9 +179,8 @@ def _leak_run(Phi_scale: float, T_s: float = 4.0, l_bound: float = np.inf):
     leak_B = np.array([-1e-4, 2.5e-4])
     Omega = np.full(n, 100.0)
     Psi = np.full(n, 0.01)
-    # Phi from the leak loop's natural frequency (see control.params.gains): 20 rad/s.
-    beta = K * R * T * A_A / 1.6e-4
-    Phi = np.full(n, beta**2 * Omega[0] / 20.0**2 * Phi_scale)
+    # Phi from the leak loop's natural frequency (control.params.gains): 20 rad/s.
+    Phi = np.full(n, leak_phi_for_bandwidth(20.0, Omega[0], A_A / 1.6e-4) * Phi_scale)
     f_0 = np.full(n, P_ATM_PA * A_B * 1.1)
     f_atm = np.full(n, P_ATM_PA * (A_A - A_B))
     c = np.zeros(n)
@@ -204,6 +204,7 @@ def _leak_run(Phi_scale: float, T_s: float = 4.0, l_bound: float = np.inf):
     steps = round(T_s / dt)
     log_ft = np.empty((steps, 2 * n))
     log_l = np.empty((steps, 2 * n))
+    log_aV = np.empty((steps, 2 * n))
     for k in range(steps):
         t = k * dt
         f_A_d, f_B_d, fd_A, fd_B = desired(t)
@@ -211,6 +212,7 @@ def _leak_run(Phi_scale: float, T_s: float = 4.0, l_bound: float = np.inf):
         ft_A, ft_B = force_errors(f_A, f_B, f_A_d, f_B_d)
         log_ft[k] = np.concatenate([ft_A, ft_B])
         log_l[k] = np.concatenate([l_hat_A, l_hat_B])
+        log_aV[k] = np.concatenate([a_A / V_A, a_B / V_B])
         m_A, m_B = mass_flows(
             f_A, f_B, f_A_d, f_B_d, fd_A, fd_B, V_A, V_B, Vd_A, Vd_B, a_A, a_B,
             l_hat_A, l_hat_B, c, Psi, Omega, K, R, T,
@@ -223,14 +225,14 @@ def _leak_run(Phi_scale: float, T_s: float = 4.0, l_bound: float = np.inf):
             V_A, V_B, Vd_A, Vd_B = piston(t + j * dt / sub)
             f_A = f_A + dt / sub * chamber_force_rate(f_A, m_A, leak_A, a_A, V_A, Vd_A, K, R, T)
             f_B = f_B + dt / sub * chamber_force_rate(f_B, m_B, leak_B, a_B, V_B, Vd_B, K, R, T)
-    return log_ft, log_l, np.concatenate([leak_A, leak_B])
+    return log_ft, log_l, np.concatenate([leak_A, leak_B]), log_aV
 
 
 def test_leak_estimate_converges_and_mean_force_error_vanishes(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    ft, l_hat, l_true = _leak_run(1.0)
-    ft_off, _, _ = _leak_run(1e12, T_s=2.0)  # Phi huge: l_hat stays at zero
+    ft, l_hat, l_true, aV = _leak_run(1.0)
+    ft_off, *_ = _leak_run(1e12, T_s=2.0)  # Phi huge: l_hat stays at zero
     last = slice(-1000, None)
     bias_off = np.mean(ft_off[last], axis=0)
     mean_on = np.mean(ft[last], axis=0)
@@ -247,12 +249,22 @@ def test_leak_estimate_converges_and_mean_force_error_vanishes(
     assert np.all(np.abs(bias_off) > 1.0)
     assert np.all(np.sign(bias_off) == np.sign(l_true))
     assert l_hat[-1] == pytest.approx(l_true, rel=0.02)
+    # The leak error decays at the slow pole Phi was designed for (gains: 20 rad/s at
+    # a / V = 12.5 1/m), scaled to each chamber's own mean a / V: omega_l ~ a / V.
+    t = np.arange(len(l_hat)) * 1e-3
+    sel = (t > 0.4) & (t < 1.6)
+    Omega = 100.0
+    for j in range(4):
+        slope = np.polyfit(t[sel], np.log(np.abs(l_hat[sel, j] - l_true[j])), 1)[0]
+        w_l = 20.0 * np.mean(aV[sel, j]) / (A_A / 1.6e-4)
+        slow = Omega / 2 - np.sqrt(Omega**2 / 4 - w_l**2)
+        assert -slope == pytest.approx(slow, rel=0.15)
     assert np.all(np.abs(mean_on) < 0.02 * np.abs(bias_off))
 
 
 def test_leak_estimate_respects_its_bound() -> None:
     bound = 1.5e-4  # below two of the true leaks
-    _, l_hat, l_true = _leak_run(1.0, T_s=2.0, l_bound=bound)
+    _, l_hat, l_true, _ = _leak_run(1.0, T_s=2.0, l_bound=bound)
     assert np.all(np.abs(l_hat) <= bound)
     saturated = np.abs(l_true) > bound
     assert l_hat[-1][saturated] == pytest.approx(np.sign(l_true[saturated]) * bound)

@@ -18,6 +18,7 @@ from control.laws.position import (
     regressor_matrix,
     sliding_surface,
 )
+from control.params.gains import RBF_G2_INTERIOR, ControllerGains
 
 SIGMA = 0.0762
 CENTRE = np.array([0.02, 0.45, -0.05])
@@ -234,3 +235,67 @@ def test_bench_cases_run() -> None:
     for name, fn in bench_cases():
         assert name.startswith("position.")
         fn()
+
+
+# ---- the position-law gains of control.params.gains --------------------------------------
+
+
+def test_g2_constant_matches_the_grid() -> None:
+    g = rbf_vector(CENTRE, CENTRES, SIGMA)
+    assert np.sum(g**2) == pytest.approx(RBF_G2_INTERIOR, rel=0.005)
+    rng = np.random.default_rng(8)
+    for _ in range(20):  # anywhere in the inner part of the grid, within a few per cent
+        p = CENTRE + rng.uniform([-0.15, -0.1, -0.02], [0.15, 0.1, 0.02])
+        g = rbf_vector(p, CENTRES, SIGMA)
+        assert np.sum(g**2) == pytest.approx(RBF_G2_INTERIOR, rel=0.03)
+
+
+def test_default_effective_stiffness_is_the_papers() -> None:
+    """40 N push -> about 37 cm (section 2.2), with K_eff = K_P + Gamma^-1 G2."""
+    gains = ControllerGains()
+    K_eff = gains.effective_stiffness_n_m()
+    assert K_eff == pytest.approx(np.full(3, 109.0), rel=0.02)
+    assert 40.0 / K_eff == pytest.approx(np.full(3, 0.37), abs=0.01)
+    # The proportional part is real: a quick 1 cm displacement at a fixed place changes
+    # Y a_hat by -Gamma^-1 G2 (dx + Lambda * integral of x~), by eq. (5).
+    g = rbf_vector(CENTRE, CENTRES, SIGMA)
+    dt, n = 1e-4, 100  # 10 ms ramp
+    Gi = np.asarray(gains.Gamma_inv)
+    a = np.zeros(3 * N)
+    integral = 0.0
+    for k in range(n):
+        xt = 0.01 * (k + 0.5) / n
+        s = np.array([0.01 / (n * dt) + gains.Lambda[0] * xt, 0.0, 0.0, 0.0])
+        a = adapt_weights(a, g, s, Gi, 0.0, np.asarray(gains.a_max_n), dt)
+        integral += xt * dt
+    dF = model_force(g, a)[0]
+    G2 = np.sum(g**2)
+    assert dF == pytest.approx(-Gi[0] * G2 * (0.01 + gains.Lambda[0] * integral), rel=1e-9)
+    assert -dF / 0.01 == pytest.approx(K_eff[0] - gains.K_P[0], rel=0.06)
+
+
+def test_gains_replace_validates() -> None:
+    g = ControllerGains()
+    h = g.replace(K_P=[100.0, 100.0, 90.0, 2.0], Omega=150)
+    assert h.K_P == (100.0, 100.0, 90.0, 2.0) and h.Omega == 150.0
+    assert g.K_P == (80.0, 80.0, 80.0, 1.5)  # unchanged
+    assert ControllerGains(**g.to_dict()) == g
+    assert g.replace(Lambda=12.0).Lambda == (12.0,) * 4  # a scalar fills the vector
+    bad = [
+        {"K_P": [1.0, 1.0, -1.0, 1.0]},
+        {"K_D": [1.0, 1.0, 1.0]},
+        {"Gamma_inv": [0.0, 1.0, 1.0]},
+        {"Omega": -5.0},
+        {"Psi": 0.0},
+        {"Phi": float("nan")},
+        {"tau_f_s": -1.0},
+        {"a_max_n": [1.0, 1.0, 0.0]},
+        {"K_e": [316.0, 101.0, 5050.0]},  # wrong sign of k1: unstable offset pole
+        {"K_e": [-316.0, 1.0, 50.0]},  # k2 k3 < -k1 alpha: Routh-Hurwitz fails
+        {"no_such_gain": 1.0},
+    ]
+    for change in bad:
+        with pytest.raises(ValueError):
+            g.replace(**change)
+    # The paper's K_e passes the stability check; it is the default.
+    assert g.K_e == (-316.0, 101.0, 5050.0)
