@@ -202,3 +202,10 @@ def test_bench_cases_run():
                           "protocol.pack_command", "protocol.unpack_command"}
     assert len(cases["protocol.pack_reading"]()) == 116
     assert cases["protocol.unpack_command"]().header.ptype is proto.PacketType.COMMAND
+
+
+def test_crc_is_the_documented_crc32():
+    """docs/rig-protocol.md gives firmware the check value of CRC-32/ISO-HDLC."""
+    assert zlib.crc32(b"123456789") == 0xCBF43926
+    data = proto.pack_heartbeat(1, 2, proto.HeartbeatBody(3, 4))
+    assert struct.unpack_from("<I", data, len(data) - 4)[0] == zlib.crc32(data[:-4])
