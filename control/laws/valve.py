@@ -481,7 +481,7 @@ def predict_voltage(
     p_chamber_pa: np.ndarray,
     p_supply_pa: np.ndarray | float,
 ) -> np.ndarray:
-    """Spool voltage the map gives for flow magnitudes in a known direction, V.
+    """Eqs. 20 and 24: spool voltage the map gives for flows in a known direction, V.
 
     Same floor and saturation as :func:`spool_voltages`, but the direction is given, so
     zero-flow points (the dead band) are predicted on their own side of 5 V.
@@ -750,7 +750,7 @@ def map_from_points(
     min_dp_pa: float = 0.0,
     metadata: dict[str, Any] | None = None,
 ) -> tuple[ValveMap, dict[str, Any]]:
-    """Fit a whole valve map (eqs. 20-22 and 24) to measured points.
+    """Eqs. 20-22 and 24: fit a whole valve map (both surfaces) to measured points.
 
     Parameters
     ----------
