@@ -35,7 +35,8 @@ function fitCanvas(canvas) {
  * window: seconds kept when streaming (null keeps all), yRange: [lo, hi] or null}.
  */
 export class LineChart {
-  constructor(canvas, { series, xLabel = "t (s)", yLabel = "", window = 10, yRange = null, maxPoints = 2000 }) {
+  constructor(canvas, { series, xLabel = "t (s)", yLabel = "", window = 10, yRange = null, maxPoints = 2000, integerX = false }) {
+    this.integerX = integerX;
     this.canvas = canvas;
     this.series = series.map((s, i) => ({ colour: colour(i), dash: null, ...s }));
     this.xLabel = xLabel;
@@ -122,7 +123,7 @@ export class LineChart {
     }
     ctx.textAlign = "center";
     ctx.textBaseline = "top";
-    for (const t of ticks(x0, x1, 5)) {
+    for (const t of ticks(x0, x1, 5).filter((v) => !this.integerX || Number.isInteger(v))) {
       ctx.beginPath();
       ctx.moveTo(px(t), pad.t);
       ctx.lineTo(px(t), h - pad.b);

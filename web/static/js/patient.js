@@ -71,7 +71,7 @@ async function loadProgress() {
   for (const [key, label] of METRICS) {
     const canvas = el("canvas", { class: "chart", role: "img", "aria-label": `${label} per session` });
     box.append(el("figure", { class: "heat-slice" }, canvas));
-    const chart = new LineChart(canvas, { series: [{ label }], xLabel: "session", yLabel: "", window: null });
+    const chart = new LineChart(canvas, { series: [{ label }], xLabel: "session", yLabel: "", window: null, integerX: true });
     chart.setData(xs, [rows.map((r) => (r[key] === null || r[key] === undefined ? NaN : r[key]))]);
   }
 }

@@ -160,6 +160,7 @@ taskForm.addEventListener("submit", async (ev) => {
 
 function showSession(s) {
   session = s;
+  document.body.classList.remove("planning");
   document.getElementById("title").textContent = `Session ${s.id} · ${TASKS[s.task?.kind] || s.task?.kind || ""}`;
   fillTask(s.task);
   const planned = s.status === "planned";
@@ -385,6 +386,7 @@ initPage({ title: "Session", stopAlwaysVisible: true }).then(async (me) => {
     if (sessionId) await reloadSession();
     else {
       document.getElementById("title").textContent = "Plan a session";
+      document.body.classList.add("planning");
       document.getElementById("start").disabled = true;
       document.getElementById("review-link").hidden = true;
     }
