@@ -227,8 +227,8 @@ def observer_step(
 
     The samples ``u[k] = [x_m[k], a_m[k]]`` taken at this tick are held over the period
     that ends at this tick, so the returned estimate belongs to the time of the samples.
-    Holding them forward instead would lag by half a period; this choice leads by about
-    half a period (0.5 ms at 1 kHz), which the feedback loop tolerates better.
+    Holding them forward instead would make the estimate lag by half a period; this
+    choice makes it lead by about half a period (0.5 ms at 1 kHz) instead.
 
     Parameters
     ----------

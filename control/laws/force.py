@@ -322,10 +322,9 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
     n = 4
     a_A = np.full(n, np.pi * 0.0254**2)
     a_B = a_A - np.pi * 0.008**2
-    V_A, V_B, Vd_A, Vd_B = chamber_volumes(
-        np.full(n, 0.20), np.full(n, 0.05), np.full(n, 0.17), np.full(n, 0.0762),
-        a_A, a_B, np.full(n, 8e-5), np.full(n, 8e-5),
-    )  # fmt: skip
+    l_m, ldot = np.full(n, 0.20), np.full(n, 0.05)
+    l_ret, stroke, V_dead = np.full(n, 0.17), np.full(n, 0.0762), np.full(n, 8e-5)
+    V_A, V_B, Vd_A, Vd_B = chamber_volumes(l_m, ldot, l_ret, stroke, a_A, a_B, V_dead, V_dead)
     p = np.array([2.1e5, 1.6e5, 1.9e5, 1.7e5, 1.5e5, 1.5e5, 2.4e5, 1.3e5])
     f_A, f_B = chamber_forces_from_pressure(p, a_A, a_B)
     f_A_d = f_A + 3.0
@@ -341,10 +340,7 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
     return [
         (
             "force.chamber_volumes",
-            lambda: chamber_volumes(
-                np.full(n, 0.20), np.full(n, 0.05), np.full(n, 0.17), np.full(n, 0.0762),
-                a_A, a_B, np.full(n, 8e-5), np.full(n, 8e-5),
-            ),
+            lambda: chamber_volumes(l_m, ldot, l_ret, stroke, a_A, a_B, V_dead, V_dead),
         ),
         (
             "force.mass_flows",
