@@ -124,7 +124,7 @@ class ControllerGains:
     #: 1.5 N m/rad, so a 1 N m twist turns the hand about 38 degrees.
     K_P: tuple[float, ...] = (80.0, 80.0, 80.0, 1.5)
     #: K_D of eq. (3): N s/m; N m s/rad. 20 N s/m damps a 3-5 kg hand-plus-arm on
-    #: 110 N/m at a damping ratio of 0.4-0.5; the estimator's ~4 mm/s velocity noise
+    #: 110 N/m at a damping ratio of 0.43-0.55; the estimator's ~4 mm/s velocity noise
     #: makes under 0.1 N of force noise through it.
     K_D: tuple[float, ...] = (20.0, 20.0, 20.0, 0.05)
     #: Gamma^-1 of eq. (5) per adaptive axis (all 120 weights of an axis share it), N/m:
