@@ -1,0 +1,549 @@
+"""``pneuwrex reproduce``: every experiment of section 4, the claims, figures and a report.
+
+:func:`reproduce` runs the shipped scenarios (``control/experiments/scenarios``) with the
+variations each figure needs (estimator, smoothing, frequency, arm on or off), checks
+every claim of the paper (issue 5, "Must show") against what was measured, and writes
+into the output directory:
+
+- ``fig10.png`` ... ``fig15.png``, ``leakage.png``: laid out like the paper's figures;
+- ``metrics.json``: every run's metrics, the claims, the harsher-rig sweep, timings;
+- ``report.md``: a table "the paper says / we measured / held or not".
+
+``--quick`` shortens every run and drops frequencies and the harsher-rig sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.experiments.scenario import Scenario, load_scenario
+
+__all__ = ["Claim", "Plan", "add_arguments", "jsonable", "main", "plan", "reproduce"]
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON values: arrays to lists, NaN and infinities to ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One row of the report: what the paper (or issue 5) says and what we measured."""
+
+    experiment: str
+    paper: str
+    measured: str
+    held: bool | None  #: None: reported, nothing to hold
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"experiment": self.experiment, "paper": self.paper,
+                "measured": self.measured, "held": self.held}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Durations and frequencies of one reproduction (full or quick)."""
+
+    quick: bool
+    osc_s: float
+    effort_s: float
+    force_s: float
+    fig12_hz: tuple[float, ...]
+    fig13_hz: tuple[float, ...]
+    sine_s: float
+    sine_hz: tuple[float, ...]
+    minjerk_s: float
+    hold_s: float
+    reach_s: float
+    zero_force_s: float
+    harsh: bool
+    harsh_s: float
+
+
+def plan(quick: bool) -> Plan:
+    """The full plan (the paper's durations) or the quick one (about a minute)."""
+    if quick:
+        return Plan(True, 4.0, 10.0, 2.0, (1.0, 2.0, 4.0), (1.0, 4.0, 20.0, 40.0), 20.0,
+                    (0.5, 1.0, 2.0), 40.0, 8.0, 60.0, 5.0, False, 0.0)
+    return Plan(False, 10.0, 20.0, 4.0, (1.0, 2.0, 4.0), (1.0, 2.0, 4.0, 10.0, 20.0, 40.0),
+                90.0, (0.5, 1.0, 2.0), 90.0, 20.0, 300.0, 10.0, True, 30.0)
+
+
+def _base(name: str) -> Scenario:
+    from control.experiments import scenarios_dir
+
+    return load_scenario(scenarios_dir() / f"{name}.toml")
+
+
+def _fmt_mm(v: float) -> str:
+    return f"{v * 1e3:.2f} mm"
+
+
+class _Runner:
+    """Runs scenarios with a shared progress bar and keeps what the report needs."""
+
+    def __init__(self, total: int, progress: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="run", desc="reproduce", disable=not progress,
+                        file=sys.stderr)
+        self.metrics: dict[str, dict[str, Any]] = {}
+        self.wall: dict[str, float] = {}
+
+    def run(self, key: str, s: Scenario, keep_series: bool = True):
+        from control.experiments.runner import run_scenario
+
+        self.bar.set_postfix_str(key)
+        t0 = time.perf_counter()
+        r = run_scenario(s)
+        self.wall[key] = time.perf_counter() - t0
+        self.metrics[key] = r.metrics
+        self.bar.update(1)
+        if not keep_series:
+            r.series = {}
+        return r
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _count_runs(p: Plan) -> int:
+    n = 1 + 2 + 2 * len(p.fig12_hz) + len([f for f in p.fig13_hz if f not in p.fig12_hz])
+    n += len(p.sine_hz) + 2 + 2 + 1 + 1 + 1 + 1  # fig14, fig15, leak, valve, push, reach, zf
+    if p.harsh:
+        n += 4 * 3
+    return n
+
+
+def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Run every experiment, check the claims, write figures, ``metrics.json``, ``report.md``.
+
+    Parameters
+    ----------
+    out_dir
+        Output directory (created).
+    quick
+        Shorter runs, fewer frequencies, no harsher-rig sweep.
+    progress
+        A tqdm bar over the runs on standard error.
+
+    Returns
+    -------
+    dict
+        What ``metrics.json`` holds.
+    """
+    from control.experiments import figures as fg
+    from control.experiments.runner import LEAD_IN_S
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    p = plan(quick)
+    t_start = time.perf_counter()
+    R = _Runner(_count_runs(p), progress)
+    claims: list[Claim] = []
+    figs: dict[str, str] = {}
+    errors: dict[str, str] = {}
+
+    def guarded(name: str, fn: Callable[[], None]) -> None:
+        """One experiment; a crash is reported, not fatal, so the others still run."""
+        try:
+            fn()
+        except Exception as exc:  # the report must say what broke
+            errors[name] = f"{type(exc).__name__}: {exc}"
+            claims.append(Claim(name, "(experiment did not run)", errors[name], False))
+
+    # ---------------------------------------------------------------- Fig. 10
+    def exp_fig10() -> None:
+        r = R.run("fig10", _base("fig10_oscillate").replace(run={"duration_s": p.osc_s}))
+        figs["fig10"] = str(fg.fig10(r, out_dir / "fig10.png"))
+        k, b = r.metrics["kalman"], r.metrics["butterworth"]
+        for q, unit, scale in (("position_noise_m", "mm", 1e3),
+                               ("velocity_noise_m_s", "mm/s", 1e3),
+                               ("position_lag_ms", "ms", 1.0), ("velocity_lag_ms", "ms", 1.0)):
+            claims.append(Claim(
+                "Fig. 10", f"Kalman {q} below Butterworth's",
+                f"Kalman {k[q] * scale:.3g} {unit}, Butterworth {b[q] * scale:.3g} {unit}, "
+                f"raw {r.metrics['raw'][q] * scale:.3g} {unit}",
+                bool(k[q] < b[q])))
+
+    # ---------------------------------------------------------------- Fig. 11
+    def exp_fig11() -> None:
+        base = _base("fig11_effort").replace(run={"duration_s": p.effort_s})
+        rk = R.run("fig11_kalman", base.replace(controller={"estimator": "kalman"}))
+        rb = R.run("fig11_butterworth", base.replace(controller={"estimator": "butterworth"}))
+        figs["fig11"] = str(fg.fig11(rb, rk, out_dir / "fig11.png"))
+        ek, eb = rk.metrics["control_effort_v_s"], rb.metrics["control_effort_v_s"]
+        claims.append(Claim("Fig. 11", "control effort with Kalman at most half of that with "
+                            "Butterworth", f"{ek:.1f} V/s vs {eb:.1f} V/s (ratio {ek / eb:.2f})",
+                            bool(ek <= 0.5 * eb)))
+
+    # ---------------------------------------------------------------- Figs. 12 and 13
+    force_runs: dict[tuple[float, bool], Any] = {}
+
+    def exp_fig12() -> None:
+        base = _base("fig12_force_smoothing").replace(run={"duration_s": p.force_s})
+        for f in p.fig12_hz:
+            for on in (False, True):
+                key = f"fig12_{f:g}hz_{'smoothing' if on else 'no_smoothing'}"
+                force_runs[(f, on)] = R.run(key, base.replace(
+                    task={"frequency_hz": f}, controller={"smoothing": on}))
+        areas = None
+        try:
+            from control.rig.sim.params import BenchConfig
+
+            bc = BenchConfig()
+            a_A = math.pi / 4 * bc.bore_m**2
+            areas = (a_A, a_A - math.pi / 4 * bc.rod_m**2)
+        except ImportError:  # pragma: no cover
+            pass
+        figs["fig12"] = str(fg.fig12([force_runs[(f, False)] for f in p.fig12_hz],
+                                     [force_runs[(f, True)] for f in p.fig12_hz], p.fig12_hz,
+                                     out_dir / "fig12.png", areas))
+        for f in p.fig12_hz:
+            zon = force_runs[(f, True)].metrics["zero_crossing_error_n"]
+            zoff = force_runs[(f, False)].metrics["zero_crossing_error_n"]
+            claims.append(Claim("Fig. 12", f"smoothing lowers the force error near zero "
+                                f"crossings at {f:g} Hz",
+                                f"{zon:.2f} N with, {zoff:.2f} N without", bool(zon < zoff)))
+
+    def exp_fig13() -> None:
+        base = _base("fig13_force_response").replace(run={"duration_s": p.force_s})
+        runs = []
+        for f in p.fig13_hz:
+            r = force_runs.get((f, True))
+            if r is None:
+                dur = max(p.force_s / 2, 20.0 / f) if f >= 10 else p.force_s
+                r = R.run(f"fig13_{f:g}hz", base.replace(task={"frequency_hz": f},
+                                                        run={"duration_s": dur}))
+            else:
+                R.metrics[f"fig13_{f:g}hz"] = r.metrics
+            runs.append(r)
+            m = r.metrics
+            ok = 0.8 <= m["amplitude_ratio"] <= 1.2 and m["phase_lag_deg"] <= 45.0
+            paper = ("50 N p-p tracked: amplitude ratio 0.8-1.2, phase lag <= 45 deg"
+                     if f <= 20 else "(our goal, beyond the paper's 20 Hz) same bounds")
+            claims.append(Claim(f"Fig. 13, {f:g} Hz", paper,
+                                f"ratio {m['amplitude_ratio']:.2f}, lag "
+                                f"{m['phase_lag_deg']:.1f} deg, RMS error "
+                                f"{m['rms_force_error_n']:.2f} N", bool(ok)))
+        figs["fig13"] = str(fg.fig13(runs, p.fig13_hz, out_dir / "fig13.png"))
+
+    # ---------------------------------------------------------------- Fig. 14
+    def exp_fig14() -> None:
+        base = _base("fig14_position_sine").replace(run={"duration_s": p.sine_s})
+        runs = []
+        for f in p.sine_hz:
+            r = R.run(f"fig14_{f:g}hz", base.replace(task={"frequency_hz": f}))
+            runs.append(r)
+            m = r.metrics
+            first, last = m["rms_error_first_m"], m["rms_error_last_m"]
+            claims.append(Claim(f"Fig. 14, {f:g} Hz", "last-2-s RMS error at most a third of "
+                                "the first-10-s error",
+                                f"last {_fmt_mm(last)}, first {_fmt_mm(first)} "
+                                f"(ratio {last / first:.2f}); trips {m['supervisor_trips']}",
+                                bool(last <= first / 3 and m["supervisor_trips"] == 0)))
+            if f == 2.0:
+                claims.append(Claim("Fig. 14, 2 Hz", "last-2-s RMS error at most 5 mm",
+                                    _fmt_mm(last), bool(last <= 0.005)))
+        figs["fig14"] = str(fg.fig14(runs, p.sine_hz, out_dir / "fig14.png", LEAD_IN_S))
+        for r in runs:
+            r.series = {}
+
+    # ---------------------------------------------------------------- Fig. 15
+    def exp_fig15() -> None:
+        base = _base("fig15_min_jerk").replace(run={"duration_s": p.minjerk_s})
+        runs, labels = [], []
+        for attached, label in ((False, "orthosis only"), (True, "with a relaxed arm")):
+            key = f"fig15_{'arm' if attached else 'no_arm'}"
+            r = R.run(key, base.replace(patient={"attached": attached}))
+            runs.append(r)
+            labels.append(label)
+            m = r.metrics
+            first, last = m["rms_error_first_m"], m["rms_error_last_m"]
+            claims.append(Claim(f"Fig. 15, {label}", "last-20-s RMS error at most 1 cm and "
+                                "well below (at most half) the first-20-s error",
+                                f"last {_fmt_mm(last)}, first {_fmt_mm(first)}, max last "
+                                f"{_fmt_mm(m['max_error_last_m'])}",
+                                bool(last <= 0.01 and last <= 0.5 * first)))
+        figs["fig15"] = str(fg.fig15(runs, labels, out_dir / "fig15.png", LEAD_IN_S))
+        for r in runs:
+            r.series = {}
+
+    # ---------------------------------------------------------------- leakage
+    def exp_leak() -> None:
+        base = _base("leakage_hold").replace(run={"duration_s": p.hold_s})
+        on = R.run("leak_adaptation_on", base.replace(controller={"leak_adaptation": True}))
+        off = R.run("leak_adaptation_off", base.replace(controller={"leak_adaptation": False}))
+        figs["leakage"] = str(fg.fig_leak({"adaptation on": on, "adaptation off": off},
+                                          out_dir / "leakage.png"))
+        e_on, e_off = on.metrics["mean_force_error_n"], off.metrics["mean_force_error_n"]
+        claims.append(Claim("Leakage", "with adaptation the held force's mean error is at "
+                            "most 0.5 N", f"{e_on:.3f} N (leak_scale "
+                            f"{base.rig['leak_scale']:g})", bool(e_on <= 0.5)))
+        claims.append(Claim("Leakage", "without adaptation a bias remains (> 0.5 N and more "
+                            "than twice the adapted error)", f"{e_off:.3f} N",
+                            bool(e_off > 0.5 and e_off > 2 * e_on)))
+
+    # ---------------------------------------------------------------- valve map
+    def exp_valve() -> None:
+        R.bar.set_postfix_str("valve")
+        t0 = time.perf_counter()
+        m = _valve_characterization(quick)
+        R.wall["valve_characterization"] = time.perf_counter() - t0
+        R.metrics["valve_characterization"] = m
+        R.bar.update(1)
+        claims.append(Claim("Valve map (section 3.4)", "eqs. 20-25 fitted to the Fig. 7 "
+                            "sweep (no number in the paper)",
+                            f"fit residual {m['fit_rms_v']:.3f} V over {m['n_points']} points, "
+                            f"held-out {m['held_out_rms_v']:.3f} V over "
+                            f"{m['n_held_out']} points", None))
+
+    # ---------------------------------------------------------------- compliance
+    def exp_push() -> None:
+        r = R.run("compliance_push", _base("compliance_push"), keep_series=False)
+        m = r.metrics
+        k = m["effective_stiffness_n_m"]
+        claims.append(Claim("Compliance (section 2.2)", "effective stiffness 109 N/m: a push "
+                            "equal to the arm's weight (40 N) displaces about 37 cm "
+                            "(compared within +/-50 %)",
+                            f"{m['displacement_m'] * 100:.1f} cm for {m['push_n']:.0f} N, "
+                            f"{k:.0f} N/m; trips {m['supervisor_trips']}",
+                            bool(109 / 1.5 <= k <= 109 * 1.5)))
+
+    # ---------------------------------------------------------------- impairment map
+    def exp_reach() -> None:
+        r = R.run("impairment_map", _base("impairment_map").replace(
+            run={"duration_s": p.reach_s}), keep_series=False)
+        m = r.metrics
+        claims.append(Claim("Impairment map", f"after 5 min of reaching (gravity weakness) "
+                            f"map_correlation >= 0.8 (ran {p.reach_s:g} s)",
+                            f"correlation {m['map_correlation']:.2f}, RMSE "
+                            f"{m['map_rmse_n']:.1f} N over {m['map_centres']} centres; "
+                            f"{m['targets_reached']}/{m['targets_shown']} targets",
+                            bool(m["map_correlation"] >= 0.8)))
+
+    def exp_zero_force() -> None:
+        r = R.run("zero_force", _base("zero_force").replace(
+            run={"duration_s": p.zero_force_s}), keep_series=False)
+        m = r.metrics
+        claims.append(Claim("Zero force (transparency)", "(no number in the paper)",
+                            f"backdrive force RMS {m['backdrive_force_rms_n']:.1f} N, max "
+                            f"{m['backdrive_force_max_n']:.1f} N", None))
+
+    for name, fn in (("Fig. 10", exp_fig10), ("Fig. 11", exp_fig11), ("Fig. 12", exp_fig12),
+                     ("Fig. 13", exp_fig13), ("Fig. 14", exp_fig14), ("Fig. 15", exp_fig15),
+                     ("Leakage", exp_leak), ("Valve map", exp_valve),
+                     ("Compliance", exp_push), ("Impairment map", exp_reach),
+                     ("Zero force", exp_zero_force)):
+        guarded(name, fn)
+
+    harsh: dict[str, Any] = {}
+    if p.harsh:
+        guarded("Harsher rigs", lambda: harsh.update(_harsh_sweep(R, p)))
+        for pname, h in harsh.items():
+            claims.append(Claim("Harsher rig", f"claims hold as {pname} grows",
+                                h["summary"], None))
+
+    trips = sum(int(m.get("supervisor_trips", 0)) for k, m in R.metrics.items()
+                if isinstance(m, dict) and not k.startswith("harsh"))
+    claims.append(Claim("Stability", "the controller stays within its limits on the default "
+                        "rig (no supervisor trip in any experiment)", f"{trips} trips",
+                        trips == 0))
+    R.close()
+    total = time.perf_counter() - t_start
+    budget = 60.0 if quick else 600.0
+    claims.append(Claim("Run time", f"{'--quick' if quick else 'the whole reproduce'} takes "
+                        f"at most {budget:g} s", f"{total:.0f} s", bool(total <= budget)))
+    result = {
+        "quick": quick,
+        "total_wall_s": total,
+        "experiments": R.metrics,
+        "wall_s": R.wall,
+        "claims": [c.as_dict() for c in claims],
+        "harsh": harsh,
+        "figures": figs,
+        "errors": errors,
+    }
+    (out_dir / "metrics.json").write_text(json.dumps(jsonable(result), indent=2) + "\n",
+                                          encoding="utf-8")
+    (out_dir / "report.md").write_text(_report_md(result, claims), encoding="utf-8")
+    return result
+
+
+def _valve_characterization(quick: bool) -> dict[str, Any]:
+    """Fig. 7 sweep on the simulated valve bench: fit, then a held-out sweep between."""
+    from control.clock import SimClock
+    from control.laws.valve import map_from_points, rms_voltage_error
+    from control.rig.characterize import SweepConfig, sweep_valve_bench
+    from control.rig.sim import SimConfig, ValveBench
+
+    train_cfg = SweepConfig.quick()
+    offs = np.asarray(train_cfg.offsets_v)
+    mid = tuple(np.round(np.sqrt(offs[:-1] * offs[1:]), 4))  # between the training steps
+    if quick:
+        mid = mid[::2]
+    test_cfg = SweepConfig(offsets_v=mid, window_s=train_cfg.window_s,
+                           settle_min_s=train_cfg.settle_min_s, timeout_s=train_cfg.timeout_s,
+                           p_rate_tol_pa_s=train_cfg.p_rate_tol_pa_s,
+                           flow_rate_tol_slpm_s=train_cfg.flow_rate_tol_slpm_s)
+    out: dict[str, Any] = {}
+    sweeps = {}
+    for label, cfg in (("train", train_cfg), ("test", test_cfg)):
+        clock = SimClock()
+        rig = ValveBench(clock, SimConfig(), seed=0)
+        rig.configure()
+        rig.activate()
+        try:
+            sweeps[label] = sweep_valve_bench(rig, clock, cfg, progress=False)
+        finally:
+            rig.deactivate()
+            rig.close()
+    min_dp = 20e3
+    vmap, fit = map_from_points(sweeps["train"].points, min_dp_pa=min_dp)
+    out["fit_rms_v"] = float(fit["rms_v"])
+    out["n_points"] = len(sweeps["train"].points)
+    out["held_out_rms_v"] = rms_voltage_error(vmap, sweeps["test"].points, min_dp)
+    out["n_held_out"] = len(sweeps["test"].points)
+    out["min_dp_kpa"] = min_dp / 1e3
+    out["sweep_sim_s"] = sweeps["train"].duration_s + sweeps["test"].duration_s
+    return out
+
+
+#: Harsher-rig sweep: parameter -> (table, levels, attached arm).
+HARSH_LEVELS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "leak_scale": ("rig", (3.0, 10.0, 30.0)),
+    "sensor_noise_scale": ("rig", (3.0, 10.0, 30.0)),
+    "tube_length_m": ("rig", (3.0, 6.0, 12.0)),
+    "arm_weight_n": ("patient", (60.0, 90.0, 120.0)),
+}
+
+
+def _harsh_ok(m: dict[str, Any]) -> tuple[bool, str]:
+    first, last = m["rms_error_first_m"], m["rms_error_last_m"]
+    ok = m["supervisor_trips"] == 0 and last <= 0.005 and last <= first / 3
+    why = (f"last-2-s {last * 1e3:.1f} mm, first-10-s {first * 1e3:.1f} mm, "
+           f"trips {m['supervisor_trips']}")
+    return ok, why
+
+
+def _harsh_sweep(R: _Runner, p: Plan) -> dict[str, Any]:
+    """Each parameter alone, growing, on the 1 Hz sine of Fig. 14 (the arm attached
+    for the arm's weight), until the Fig. 14 claims fail (last-2-s error at most 5 mm
+    and a third of the first-10-s error, no trip)."""
+    base = _base("fig14_position_sine").replace(run={"duration_s": p.harsh_s},
+                                                task={"frequency_hz": 1.0})
+    out: dict[str, Any] = {}
+    for pname, (table, levels) in HARSH_LEVELS.items():
+        rows = []
+        held_to = None
+        failed_at = None
+        for lv in levels:
+            changes: dict[str, Any] = {table: {pname: lv}}
+            if table == "patient":
+                changes[table]["attached"] = True
+            s = base.replace(**changes)
+            try:
+                r = R.run(f"harsh_{pname}_{lv:g}", s, keep_series=False)
+                ok, why = _harsh_ok(r.metrics)
+            except Exception as exc:  # a harsh rig may break the run
+                ok, why = False, f"{type(exc).__name__}: {exc}"
+            rows.append({"level": lv, "held": ok, "measured": why})
+            if ok:
+                held_to = lv
+            else:
+                failed_at = lv
+                break
+        R.bar.update(len(levels) - len(rows))
+        summary = (f"held up to {held_to:g}" if held_to is not None else "failed at the first "
+                   "level") + (f"; failed at {failed_at:g} ({rows[-1]['measured']})"
+                               if failed_at is not None else f" (highest level tried: "
+                               f"{levels[-1]:g})")
+        out[pname] = {"levels": rows, "held_to": held_to, "failed_at": failed_at,
+                      "summary": summary}
+    return out
+
+
+def _report_md(result: dict[str, Any], claims: list[Claim]) -> str:
+    mark = {True: "held", False: "**not held**", None: "reported"}
+    lines = [
+        "# Reproduction of the paper's section 4 on the simulated rig",
+        "",
+        f"Mode: {'quick' if result['quick'] else 'full'}; total wall time "
+        f"{result['total_wall_s']:.0f} s. Every number below comes from this run "
+        "(`metrics.json` beside this file holds them all).",
+        "",
+        "| experiment | the paper says | we measured | held |",
+        "|---|---|---|---|",
+    ]
+    for c in claims:
+        lines.append(f"| {c.experiment} | {c.paper} | {c.measured} | {mark[c.held]} |")
+    lines += ["", f"Held: {sum(c.held is True for c in claims)}, not held: "
+              f"{sum(c.held is False for c in claims)}, reported only: "
+              f"{sum(c.held is None for c in claims)}.", ""]
+    if result["harsh"]:
+        lines += ["## Harsher rigs", "",
+                  "Each parameter grown alone on the 1 Hz, 5 cm peak-to-peak sine; a level "
+                  "holds when the last-2-s RMS error is at most 5 mm and a third of the "
+                  "first-10-s error with no supervisor trip.", "",
+                  "| parameter | level | held | measured |", "|---|---|---|---|"]
+        for pname, h in result["harsh"].items():
+            for row in h["levels"]:
+                lines.append(f"| {pname} | {row['level']:g} | {mark[row['held']]} "
+                             f"| {row['measured']} |")
+        lines.append("")
+    if result["figures"]:
+        lines += ["## Figures", ""]
+        for name, path in result["figures"].items():
+            lines.append(f"- `{Path(path).name}` ({name})")
+        lines.append("")
+    if result["errors"]:
+        lines += ["## Experiments that did not run", ""]
+        for name, err in result["errors"].items():
+            lines.append(f"- {name}: `{err}`")
+        lines.append("")
+    lines += ["## Run times (wall, s)", "", "| run | s | realtime factor |", "|---|---|---|"]
+    for k, w in result["wall_s"].items():
+        rt = result["experiments"].get(k, {}).get("realtime_factor")
+        lines.append(f"| {k} | {w:.1f} | {rt:.1f} |" if isinstance(rt, float)
+                     else f"| {k} | {w:.1f} | |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``pneuwrex reproduce``."""
+    parser.add_argument("--out", type=Path, default=Path("reproduction"),
+                        help="output directory (default: ./reproduction)")
+    parser.add_argument("--quick", action="store_true",
+                        help="shorter runs, fewer frequencies, no harsher-rig sweep (~1 min)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``pneuwrex reproduce``; 0 when every claim held, 1 otherwise."""
+    result = reproduce(args.out, quick=args.quick, progress=not args.no_progress)
+    held = [c["held"] for c in result["claims"]]
+    print(json.dumps({"out": str(args.out), "total_wall_s": round(result["total_wall_s"], 1),
+                      "held": held.count(True), "not_held": held.count(False),
+                      "reported": held.count(None), "errors": list(result["errors"])}))
+    return 0 if False not in held else 1
