@@ -87,6 +87,9 @@ function updateStopVisibility() {
 function setMode(mode) {
   if (mode === runtimeMode) return;
   runtimeMode = mode;
+  // The note about the last e-stop belongs to that stop: clear it once the runtime
+  // has been reset (or a new task runs).
+  if (stopNote && (mode === "inactive" || mode === "active")) stopNote.textContent = "";
   updateStopVisibility();
   for (const fn of modeListeners) fn(mode);
 }
