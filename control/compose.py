@@ -24,10 +24,10 @@ def build_sim_rig(
     from control.rig import sim
 
     config = sim.SimConfig.from_overrides(overrides or {})
-    cls = {"arm": sim.SimRig, "cylinder": sim.CylinderBench, "valve_bench": sim.ValveBench}
-    if kind not in cls:
-        raise ValueError(f"rig kind must be one of {', '.join(cls)}, not {kind!r}")
-    return cls[kind](clock, config, seed=seed)
+    names = {"arm": "SimRig", "cylinder": "CylinderBench", "valve_bench": "ValveBench"}
+    if kind not in names:
+        raise ValueError(f"rig kind must be one of {', '.join(names)}, not {kind!r}")
+    return getattr(sim, names[kind])(clock, config, seed=seed)
 
 
 def build_runtime(rig, clock: Clock, controller: Mapping[str, Any] | None = None,

@@ -33,6 +33,7 @@ from control.runtime.tasks import Reference, RefMode
 
 __all__ = [
     "LEARNED_VERSION",
+    "STATE_OFFSETS",
     "ControllerParams",
     "ControllerState",
     "bench_cases",
@@ -79,6 +80,8 @@ for _name, _w in _FIELDS.items():
     _OFF[_name] = (_o, _o + _w)
     _o += _w
 STATE_SIZE = _o
+#: Where each field sits in ``ControllerState.vec``: name -> (start, stop).
+STATE_OFFSETS = _OFF
 del _o, _name, _w
 # The kernel reads the layout by fixed offsets: keep them in step with _FIELDS.
 assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8 and _OFF["mdot"][1] == STATE_SIZE
@@ -145,6 +148,10 @@ class ControllerParams:
     bw_a: np.ndarray = dataclasses.field(repr=False)
     k_vec: np.ndarray = dataclasses.field(repr=False)
     map_packed: np.ndarray = dataclasses.field(repr=False)
+    P: np.ndarray = dataclasses.field(repr=False, default=None)  # everything, packed
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "P", _pack_all(self))
 
     OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains")
 
@@ -222,6 +229,23 @@ class ControllerParams:
             map_packed=kw["valve_map"].pack(),
             **kw,
         )
+
+
+def _pack_all(p: ControllerParams) -> np.ndarray:
+    """All kernel parameters in one vector: a header of offsets, then the blocks."""
+    blocks = [
+        p.g_packed.ravel(), p.cyl_packed.ravel(), p.centres.ravel(), p.Phi.ravel(),
+        p.G.ravel(), p.bw_b, p.bw_a, p.k_vec, p.map_packed,
+    ]
+    header = np.zeros(16)
+    header[0] = 1.0 if p.kind == "arm" else 0.0
+    header[1] = len(p.cylinders)
+    offset = header.size
+    for i, b in enumerate(blocks):
+        header[2 + i] = offset
+        offset += b.size
+    header[11] = p.map_packed.size
+    return np.ascontiguousarray(np.concatenate([header, *blocks]), dtype=np.float64)
 
 
 def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
@@ -317,10 +341,21 @@ def _accel_task_v(accel_v, theta_z, v0):
 
 
 @numba.njit(cache=True)
-def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now,
-            g, cyl, centres, Phi, G, bw_b, bw_a, k, vmap, is_arm, dt):
+def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, dt):
+    # Parameters arrive packed in one vector (fewer arguments: numba's dispatch cost
+    # grows with each array argument); see _pack_all for the layout.
+    is_arm = P[0] > 0.5
+    n_cyl = int(P[1])
+    g = P[int(P[2]) : int(P[2]) + 63].reshape((21, 3))
+    cyl = P[int(P[3]) : int(P[3]) + 6 * n_cyl].reshape((n_cyl, 6))
+    centres = P[int(P[4]) : int(P[4]) + 3 * N_RBF].reshape((N_RBF, 3))
+    Phi = P[int(P[5]) : int(P[5]) + 36].reshape((4, 3, 3))
+    G = P[int(P[6]) : int(P[6]) + 24].reshape((4, 3, 2))
+    bw_b = P[int(P[7]) : int(P[7]) + 3]
+    bw_a = P[int(P[8]) : int(P[8]) + 3]
+    k = P[int(P[9]) : int(P[9]) + 44]
+    vmap = P[int(P[10]) : int(P[10]) + int(P[11])]
     N = S.copy()
-    n_cyl = cyl.shape[0]
     n_ch = 2 * n_cyl
     est = int(k[28])
     # --- sensors -> task position (Appendix B) and accelerations -------------------
@@ -528,9 +563,7 @@ def step(
     N, u = _kernel(
         state.vec, reading.pot_v, reading.accel_v, reading.p_chamber_pa,
         float(reading.p_supply_pa), ref_vec, int(reference.mode), reference.adapt,
-        params.g_packed, params.cyl_packed, params.centres, params.Phi, params.G,
-        params.bw_b, params.bw_a, params.k_vec, params.map_packed,
-        params.kind == "arm", dt,
+        params.P, dt,
     )
     return u, ControllerState(N)
 

@@ -36,6 +36,31 @@ from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
 
 __all__ = ["Runtime"]
 
+
+def _state_gather() -> tuple[np.ndarray, np.ndarray]:
+    """Telemetry columns copied straight from the controller state, as index arrays."""
+    dst: list[int] = []
+    src: list[int] = []
+    for col, field in (("x_hat", "x_hat"), ("xd_hat", "xd_hat"), ("F_des", "F_des"),
+                       ("f_des", "f_des"), ("f_meas", "f_meas"),
+                       ("leak_hat_kg_s", "leak_hat")):
+        sl = COLUMN_SLICES[col]
+        a, _b = ctl.STATE_OFFSETS[field]
+        dst.extend(range(sl.start, sl.stop))
+        src.extend(range(a, a + (sl.stop - sl.start)))
+    return np.array(dst), np.array(src)
+
+
+# One gather per tick instead of a dozen slice assignments.
+_ROW_FROM_STATE, _STATE_TO_ROW = _state_gather()
+_T = COLUMN_SLICES["t_s"].start
+_X_DES = COLUMN_SLICES["x_des"]
+_XD_DES = COLUMN_SLICES["xd_des"]
+_P0 = COLUMN_SLICES["p_chamber_pa"].start
+_U0 = COLUMN_SLICES["u_spool_v"].start
+_MODE = COLUMN_SLICES["mode"].start
+_SUP_OK = COLUMN_SLICES["supervisor_ok"].start
+
 _MODES = list(Mode)
 #: Lateness histogram edges, s: 1 us to 100 ms, log-spaced.
 _LATE_EDGES = list(np.logspace(-6, -1, 201))
@@ -252,26 +277,16 @@ class Runtime:
         return self.task.reference(t_s, self.state.x_hat)
 
     def _record(self, t_s: float, u: np.ndarray, ref: Reference) -> None:
-        s = self.state
         row = self.ring.row()
-        row[COLUMN_SLICES["t_s"]] = t_s
-        row[COLUMN_SLICES["x_hat"]] = s.x_hat
-        row[COLUMN_SLICES["xd_hat"]] = s.xd_hat
-        row[COLUMN_SLICES["x_des"]] = ref.x_d
-        row[COLUMN_SLICES["xd_des"]] = ref.xd_d
-        row[COLUMN_SLICES["F_des"]] = s.F_des
-        row[COLUMN_SLICES["f_des"]] = s.f_des
-        row[COLUMN_SLICES["f_meas"]] = s.f_meas
+        row[_ROW_FROM_STATE] = self.state.vec[_STATE_TO_ROW]
+        row[_T] = t_s
+        row[_X_DES] = ref.x_d
+        row[_XD_DES] = ref.xd_d
         n = u.shape[0]
-        row[COLUMN_SLICES["p_chamber_pa"].start : COLUMN_SLICES["p_chamber_pa"].start + n] = (
-            self._last_reading.p_chamber_pa
-        )
-        row[COLUMN_SLICES["u_spool_v"].start : COLUMN_SLICES["u_spool_v"].start + n] = u
-        row[COLUMN_SLICES["leak_hat_kg_s"].start : COLUMN_SLICES["leak_hat_kg_s"].start + n] = (
-            s.leak_hat
-        )
-        row[COLUMN_SLICES["mode"]] = _MODES.index(self.mode)
-        row[COLUMN_SLICES["supervisor_ok"]] = 0.0 if self.last_trip else 1.0
+        row[_P0 : _P0 + n] = self._last_reading.p_chamber_pa
+        row[_U0 : _U0 + n] = u
+        row[_MODE] = _MODES.index(self.mode)
+        row[_SUP_OK] = 0.0 if self.last_trip else 1.0
         self.ring.commit()
 
     # ------------------------------------------------------------------ mode changes

@@ -188,7 +188,8 @@ class Supervisor:
         else:
             self._same_seq = 0
             self._last_seq = reading.seq
-            raw = reading.pot_v
+            # potentiometers where the rig has them, otherwise the pressure transducers
+            raw = reading.pot_v if reading.pot_v.size else reading.p_chamber_pa
             if self._last_raw is not None and np.array_equal(raw, self._last_raw):
                 self._same_raw += 1
                 if self._same_raw >= self.limits.stuck_ticks:
