@@ -163,8 +163,11 @@ def test_faults_are_counted_and_bad_packets_never_returned(emulator):
 
 def test_a_silent_bridge_is_lost_within_50_ms(emulator):
     em = emulator()
-    rig = connect(em, watchdog_s=1.0)  # lost_after_s = 20 ms
+    # A loaded machine may starve the emulator thread while readings warm up; the
+    # 20 ms limit under test applies from the moment the bridge falls silent.
+    rig = connect(em, watchdog_s=1.0, lost_after_s=0.5)
     run_for(rig, 0.05)
+    rig.lost_after_s = 0.020
     em.faults.silent = True
     with pytest.raises(RigLostError, match="no valid READING"):
         t_end = time.perf_counter() + 2.0
@@ -248,12 +251,15 @@ def test_killing_the_emulator_process_is_lost_within_50_ms():
         line = proc.stdout.readline()
         assert line.startswith("rig-emulator listening on 127.0.0.1:"), line
         port = int(line.split(":")[1].split()[0])
-        rig = UdpRig("127.0.0.1", port, handshake_timeout_s=10.0)
+        # Warm up with a lenient limit (a loaded machine may starve the emulator
+        # process); the default 20 ms limit applies from the kill on.
+        rig = UdpRig("127.0.0.1", port, handshake_timeout_s=10.0, lost_after_s=0.5)
         rig.configure()
         rig.activate()
         readings = run_for(rig, 0.2, np.full(8, 6.0))
         assert rig.stats.returned_new > 50
         np.testing.assert_allclose(readings[-1].p_chamber_pa, P_ATM_PA + 6e4, rtol=1e-6)
+        rig.lost_after_s = 0.020
         proc.kill()
         proc.wait(5.0)
         with pytest.raises(RigLostError):
