@@ -310,6 +310,7 @@ class UdpRig:
 
     def _reset_tracking(self) -> None:
         self._newest: int | None = None  # unwrapped seq of the newest READING seen intact
+        self._first = 0  # unwrapped seq of the first READING of the session
         self._window = 0  # bit i set: seq newest - i has been seen
         self._last_ts_us = -1
         self._floor_s = math.inf  # smallest (arrival - bridge timestamp) seen, drift-aged
@@ -497,7 +498,7 @@ class UdpRig:
         st = self.stats
         if self._newest is None:
             seq = seq32
-            self._newest, self._window = seq, 1
+            self._newest, self._window, self._first = seq, 1, seq
         else:
             # Serial-number arithmetic (RFC 1982) so the u32 seq may wrap.
             d = (seq32 - self._newest) & _U32
@@ -512,7 +513,8 @@ class UdpRig:
                     st.reordered += 1
                     if age < _WINDOW:
                         self._window |= 1 << age
-                        st.lost -= 1  # counted as lost when the gap was seen
+                        if seq > self._first:
+                            st.lost -= 1  # counted as lost when the gap was seen
                 return None
             st.lost += d - 1
             self._window = ((self._window << d) | 1) & ((1 << _WINDOW) - 1)

@@ -12,6 +12,8 @@ import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from control.clock import SimClock
 from control.rig import protocol as proto
@@ -355,3 +357,48 @@ def test_a_config_for_another_nonce_is_ignored(bridge):
     assert len(errors) == 1 and "no CONFIG" in str(errors[0])
     assert rig.state is RigState.UNCONFIGURED
     rig.close()
+
+
+@st.composite
+def arrivals(draw) -> list[int]:
+    """READING seqs as a network delivers them: some dropped, some doubled, some swapped
+    with a neighbour (every packet ends up only a few places from where it was sent)."""
+    n = draw(st.integers(1, 150))
+    first = draw(st.integers(0, 2**32 - 1))
+    out: list[int] = []
+    for k in range(n):
+        fate = draw(st.sampled_from(["ok"] * 6 + ["drop", "dup"]))
+        s = (first + k) & 0xFFFF_FFFF
+        if fate == "ok" or (fate == "drop" and k == 0):
+            out.append(s)
+        elif fate == "dup":
+            out += [s, s]
+    for i in draw(st.lists(st.integers(0, max(len(out) - 2, 0)), max_size=40)):
+        if i + 1 < len(out):
+            out[i], out[i + 1] = out[i + 1], out[i]
+    return out
+
+
+@settings(max_examples=150, deadline=None)
+@given(arr=arrivals())
+def test_seq_bookkeeping_adds_up(arr):
+    """Every arrival is accepted, a duplicate or late; lost counts the seqs never seen."""
+    rig = UdpRig("127.0.0.1", 9)  # the socket opens in configure(); none is needed here
+    unwrapped: list[int] = []
+    accepted = []
+    base = arr[0]
+    for s in arr:
+        u = base + ((s - base + 2**31) & 0xFFFF_FFFF) - 2**31  # independent unwrapping
+        unwrapped.append(u)
+        got = rig._classify(s, 1_000 * (u - base + 1))
+        if got is not None:
+            assert got == u
+            accepted.append(got)
+    st_ = rig.stats
+    assert accepted == sorted(set(accepted))
+    assert len(accepted) + st_.duplicates + st_.reordered == len(arr)
+    assert st_.duplicates == len(arr) - len(set(arr))
+    first = unwrapped[0]
+    never = set(range(first + 1, max(unwrapped) + 1)) - set(unwrapped)
+    assert st_.lost == len(never)
+    assert st_.readings == len(accepted) and st_.stale == 0
