@@ -77,7 +77,7 @@ def fig11(r_bw, r_kf, path: Path, valve: int = 0, seconds: float = 4.0) -> Path:
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
     for a, r, title in ((ax[0], r_bw, "50 Hz low-pass filtered signals"),
                         (ax[1], r_kf, "Kalman state estimator")):
-        t = _rel_t(r)
+        t = r.series["t_u_s"] - r.series["t_u_s"][0]
         m = t >= t[-1] - seconds
         a.plot(t[m], r.series["u"][m, valve], lw=0.7)
         eff = r.metrics.get("control_effort_v_s", float("nan"))
@@ -232,8 +232,9 @@ def plot_run(r, path: Path) -> Path:
         ax[1].plot(t, s["p"][:, :2] / 1e3, lw=0.8)
         ax[1].set_ylabel("pressure (kPa abs)")
     ax[0].legend(fontsize=7, ncol=3)
-    n = int(np.count_nonzero(np.any(s["u"] != 0, axis=0))) or s["u"].shape[1]
-    ax[2].plot(t, s["u"][:, :n], lw=0.5)
+    if "u" in s:
+        n = int(np.count_nonzero(np.any(s["u"] != 0, axis=0))) or s["u"].shape[1]
+        ax[2].plot(s["t_u_s"] - s["t_s"][0], s["u"][:, :n], lw=0.5)
     ax[2].set_ylabel("valve voltage (V)")
     ax[2].set_xlabel("time (s)")
     fig.suptitle(r.scenario.name or r.scenario.kind)

@@ -142,6 +142,8 @@ def amplitude_phase(t_s: np.ndarray, y: np.ndarray, ref: np.ndarray,
     """
     Y, _ = sine_fit(t_s, y, frequency_hz)
     R, _ = sine_fit(t_s, ref, frequency_hz)
+    if abs(R) == 0.0:
+        return float("nan"), float("nan")
     ratio = abs(Y) / abs(R)
     lag = math.degrees(np.angle(R) - np.angle(Y))
     lag = (lag + 180.0) % 360.0 - 180.0

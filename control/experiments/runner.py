@@ -9,6 +9,7 @@ tick, and computes the metrics of issue 5 from those arrays
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -60,46 +61,35 @@ class RunResult:
 
 
 class _Recorder:
-    """Preallocated per-tick arrays of the controller's state and the plant's truth."""
+    """Per-tick (or every k-th tick) arrays of the controller's state and the plant's truth.
+
+    What the telemetry ring already holds at every tick (time, desired trajectory, valve
+    voltages, mode) is taken from it after the run; this records what it does not: the
+    plant's truth and the estimator baselines.
+    """
 
     def __init__(self, n: int, arm: bool) -> None:
         self.n = n
         self.i = 0
         self.arm = arm
         z = np.zeros
-        self.t = z(n)
-        self.mode = z(n)
-        self.u = z((n, 8))
+        self.tick = np.zeros(n, dtype=np.int64)
         self.p = z((n, 8))
         self.f_des = z(n) if not arm else z((n, 4))
         self.f_true = z(n) if not arm else z((n, 4))
         self.leak_hat = z((n, 8))
         if arm:
-            self.x = z((n, 4))
-            self.xd = z((n, 4))
-            self.q = z((n, 4))
-            self.x_hat = z((n, 4))
-            self.xd_hat = z((n, 4))
-            self.x_kf = z((n, 4))
-            self.xd_kf = z((n, 4))
-            self.x_bw = z((n, 4))
-            self.x_raw = z((n, 4))
-            self.x_des = z((n, 4))
-            self.F_des = z((n, 4))
+            for name in ("x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"):
+                setattr(self, name, z((n, 4)))
 
-    def add(self, runtime, rig) -> None:
+    def add(self, tick: int, runtime, rig) -> None:
         i = self.i
         if i >= self.n:
             return
         s = runtime.state
         ts = rig.true_state()
-        row = runtime.ring.latest(1)[0]
-        from control.runtime.telemetry import COLUMN_SLICES as C
-
-        self.t[i] = row[C["t_s"]][0] if np.ndim(row[C["t_s"]]) else row[C["t_s"]]
-        self.mode[i] = row[C["mode"]][0] if np.ndim(row[C["mode"]]) else row[C["mode"]]
         nch = rig.info.n_chambers
-        self.u[i, :nch] = row[C["u_spool_v"]][:nch]
+        self.tick[i] = tick
         self.p[i, :nch] = ts["pressures_pa"]
         self.leak_hat[i, :nch] = s.leak_hat[:nch]
         if self.arm:
@@ -108,28 +98,36 @@ class _Recorder:
             self.x[i] = ts["x"]
             self.xd[i] = ts["x_dot"]
             self.q[i] = ts["q"]
-            self.x_hat[i] = s.x_hat
-            self.xd_hat[i] = s.xd_hat
-            r = s.r_hat
+            r = s.r_hat  # the Kalman estimate is always computed, whichever one is used
             self.x_kf[i] = r[:, 1]
             self.xd_kf[i] = r[:, 2]
             self.x_bw[i] = s.x_butterworth
             self.x_raw[i] = s.x_raw
-            self.x_des[i] = row[C["x_des"]]
             self.F_des[i] = s.F_des
         else:
             self.f_des[i] = s.f_des[0]
             self.f_true[i] = float(np.asarray(ts["cylinder_force_n"])[0])
         self.i += 1
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def arrays(self, tel: dict[str, np.ndarray] | None, dt: float) -> dict[str, np.ndarray]:
+        """The recorded arrays; ``t_s`` and ``x_des`` at the recorded ticks, and the
+        full-rate ``u`` and ``t_u_s`` from the telemetry ring when it holds every tick."""
         n = self.i
-        names = ["t", "mode", "u", "p", "f_des", "f_true", "leak_hat"]
+        names = ["p", "f_des", "f_true", "leak_hat"]
         if self.arm:
-            names += ["x", "xd", "q", "x_hat", "xd_hat", "x_kf", "xd_kf", "x_bw", "x_raw",
-                      "x_des", "F_des"]
-        out = {("t_s" if k == "t" else k): getattr(self, k)[:n].copy() for k in names}
-        return out
+            names += ["x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"]
+        out = {k: getattr(self, k)[:n].copy() for k in names}
+        ticks = self.tick[:n]
+        if tel is not None and tel["t_s"].shape[0] > int(ticks[-1]):
+            out["t_s"] = tel["t_s"][ticks]
+            out["mode"] = tel["mode"][ticks]
+            if self.arm:
+                out["x_des"] = tel["x_des"][ticks]
+            out["t_u_s"] = tel["t_s"]
+            out["u"] = tel["u_spool_v"]
+        else:
+            out["t_s"] = ticks * dt
+        return {"t_s": out.pop("t_s"), **out}
 
 
 def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
@@ -153,9 +151,15 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     dt = 1.0 / rate
     arm = s.rig["kind"] == "arm"
     kind = s.kind
+    lead = LEAD_IN_S if kind in ("position_sine", "min_jerk") else 0.0
+    total_s = float(s.run["duration_s"]) + lead
+    n = round(total_s * rate)
+    # the ring keeps every tick (time, reference, valve voltages) except in the long
+    # reaching game, whose metrics need neither
+    capacity = 20_000 if kind == "reach_game" else n + 10
     runtime, rig = build_sim_runtime(
         seed=int(s.run["seed"]), kind=s.rig["kind"], rig_overrides=rig_overrides(s),
-        controller=controller_options(s), rate_hz=rate,
+        controller=controller_options(s), rate_hz=rate, telemetry_capacity=capacity,
     )
     runtime.run_for(0.0)  # configure and activate the rig
     if kind == "oscillate":
@@ -163,11 +167,10 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     spec = task_spec(s)
     if spec is not None:
         runtime.start_task(TaskSpec(spec[0], spec[1]))
-    lead = LEAD_IN_S if kind in ("position_sine", "min_jerk") else 0.0
-    total_s = float(s.run["duration_s"]) + lead
-    n = round(total_s * rate)
-    # long runs without per-tick metrics are recorded every 10th tick (memory)
-    every = 10 if kind == "reach_game" else 1
+    # the plant's truth is sampled every tick where lags and force phases are measured,
+    # and more sparsely where RMS errors and maps are (the ring has every tick's voltages)
+    every = {"oscillate": 1, "force_sine": 1, "force_hold": 1, "reach_game": 20}.get(kind, 5)
+    every = max(1, round(every * rate / 1000.0)) if every > 1 else 1
     rec = _Recorder(n // every + 1, arm)
     push_tick = round(PUSH_SETTLE_S * rate) if kind == "push" else -1
     push_dir = np.zeros(3)
@@ -184,7 +187,7 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
             rig.push(s.task["push_n"] * push_dir, total_s - PUSH_SETTLE_S + 1.0)
         runtime.tick()
         if i % every == 0:
-            rec.add(runtime, rig)
+            rec.add(i, runtime, rig)
         if bar is not None and i % round(rate) == 0 and i:
             bar.update(1)
     wall = time.perf_counter() - wall0
@@ -192,7 +195,8 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
         bar.close()
     events = [{"seq": e.seq, "t_s": e.t_s, "kind": e.kind, "data": e.data}
               for e in runtime.events_since(0)]
-    series = rec.arrays()
+    tel = None if kind == "reach_game" else runtime.telemetry_since(-math.inf)
+    series = rec.arrays(tel, dt)
     started = [e["t_s"] for e in events if e["kind"] == "task_started"]
     t_task = started[0] if started else float(series["t_s"][0])
     metrics = _common_metrics(series, events, total_s, wall, rig)
@@ -233,7 +237,7 @@ def _tracking_metrics(series, t0, kind, dt) -> dict[str, Any]:
     e = series["x"][:, :3] - series["x_des"][:, :3]
     first_s, last_s = (20.0, 20.0) if kind == "min_jerk" else (10.0, 2.0)
     on = t >= 0
-    end = float(t[-1]) + dt
+    end = float(t[-1]) + float(t[1] - t[0])  # the end of the last recorded interval
     first = mt.window(t, 0.0, first_s)
     last = mt.window(t, end - last_s)
     err_norm = np.linalg.norm(e, axis=1)
@@ -242,7 +246,8 @@ def _tracking_metrics(series, t0, kind, dt) -> dict[str, Any]:
         "rms_error_first_m": mt.rms(e[first]),
         "rms_error_last_m": mt.rms(e[last]),
         "max_error_last_m": float(err_norm[last].max()),
-        "control_effort_v_s": mt.control_effort_v_s(series["u"][on], dt),
+        "control_effort_v_s": mt.control_effort_v_s(
+            series["u"][series["t_u_s"] >= t0], dt),
     }
 
 
@@ -273,7 +278,8 @@ def _estimator_metrics(series, dt) -> dict[str, Any]:
 
 def _force_sine_metrics(series, t_task, f_hz) -> dict[str, Any]:
     t = series["t_s"] - t_task
-    keep = t >= max(0.5, 2.0 / f_hz)
+    # skip the start-up transient: 0.5 s or two periods, but never more than half the run
+    keep = t >= min(max(0.5, 2.0 / f_hz), 0.5 * float(t[-1]))
     out = mt.force_tracking(t[keep], series["f_true"][keep], series["f_des"][keep], f_hz)
     out["frequency_hz"] = float(f_hz)
     return out
@@ -303,7 +309,7 @@ def _true_task_force(q: np.ndarray, f: np.ndarray, g_packed: np.ndarray) -> np.n
 
 def _backdrive_metrics(series, rig) -> dict[str, Any]:
     t = series["t_s"]
-    keep = np.nonzero(t >= t[0] + 1.0)[0][::5]  # every 5th tick is plenty for an RMS
+    keep = np.nonzero(t >= t[0] + 1.0)[0]
     F = _true_task_force(series["q"][keep], series["f_true"][keep], rig._g)
     mag = np.linalg.norm(F[:, :3], axis=1)
     return {

@@ -465,7 +465,7 @@ def schema_table() -> str:
                 allowed = " / ".join(f'"{c}"' for c in spec.choices)
             elif spec.lo is not None:
                 lo = f"({spec.lo:g}" if spec.lo_open else f"[{spec.lo:g}"
-                allowed = f"{lo}, {spec.hi:g}]"
+                allowed = f"{lo}, {spec.hi:.10g}]"
             else:
                 allowed = ""
             d = spec.default
