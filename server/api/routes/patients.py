@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, status
 from sqlalchemy import func, or_, select
+from sqlalchemy.orm import lazyload
 
 from server import audit
 from server.api.deps import CurrentUser, DbDep, own_patient
@@ -17,7 +18,7 @@ from server.crud import (
     session_metrics,
     session_summary,
 )
-from server.models import Patient, TherapySession, utcnow
+from server.models import Patient, TherapySession, Trial, utcnow
 from server.schemas import (
     ImpairmentMapOut,
     PatientCreate,
@@ -148,12 +149,15 @@ def archive_patient(patient_id: int, user: CurrentUser, db: DbDep) -> dict[str, 
 def patient_sessions(patient_id: int, user: CurrentUser, db: DbDep) -> list[dict[str, Any]]:
     """The patient's sessions, newest first."""
     own_patient(db, user, patient_id)
-    rows = db.scalars(
-        select(TherapySession)
+    rows = db.execute(
+        select(TherapySession, func.count(Trial.id))
+        .outerjoin(Trial, Trial.session_id == TherapySession.id)
         .where(TherapySession.patient_id == patient_id)
+        .group_by(TherapySession.id)
         .order_by(TherapySession.planned_at.desc(), TherapySession.id.desc())
+        .options(lazyload(TherapySession.trials))
     )
-    return [session_summary(s) for s in rows]
+    return [session_summary(s, n) for s, n in rows]
 
 
 @router.get("/{patient_id}/progress", response_model=ProgressOut, responses=_NOT_FOUND)

@@ -10,6 +10,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 from fastapi.responses import Response
 from sqlalchemy import func, select
+from sqlalchemy.orm import lazyload
 
 from server import audit
 from server.api.deps import CurrentUser, DbDep, own_patient, own_session
@@ -50,6 +51,7 @@ def list_sessions(
         .order_by(TherapySession.id.desc())
         .offset(offset)
         .limit(limit)
+        .options(lazyload(TherapySession.trials))
     )
     if patient_id is not None:
         stmt = stmt.where(TherapySession.patient_id == patient_id)
