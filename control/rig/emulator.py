@@ -122,7 +122,7 @@ def make_rig(clock: WallClock, scenario: str | Path | None = None, seed: int = 0
         try:
             from control.rig.sim import SimConfig, SimRig
         except ImportError:
-            if overrides:
+            if scenario is not None:
                 raise RuntimeError(
                     "--scenario needs control.rig.sim.SimRig, which is not available"
                 ) from None

@@ -358,3 +358,20 @@ def test_bridge_answers_a_hello_of_another_version_with_its_own(emulator):
         assert em.state is BridgeState.IDLE
     finally:
         host.sock.close()
+
+
+def test_a_scenario_needs_the_simulated_rig(tmp_path):
+    from control.clock import WallClock
+
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("# no overrides\n")
+    try:
+        from control.rig.sim import SimRig
+    except ImportError:
+        SimRig = None
+    if SimRig is None:
+        with pytest.raises(RuntimeError, match="SimRig"):
+            make_rig(WallClock(), scenario)
+        assert isinstance(make_rig(WallClock()), MockRig)  # without one: the mock
+    else:
+        assert isinstance(make_rig(WallClock(), scenario, seed=1), SimRig)
