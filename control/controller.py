@@ -153,6 +153,16 @@ class ControllerParams:
     def __post_init__(self) -> None:
         object.__setattr__(self, "P", _pack_all(self))
 
+    @property
+    def actuation_delay_s(self) -> float:
+        """Delay from a valve command to the chamber the controller believes, s.
+
+        Tube transport (``TUBE_LENGTH_M`` at the speed of sound) plus the lag of a
+        second-order spool at low frequency (``2 zeta / omega_n``).
+        """
+        spool = 2.0 * phys.SPOOL_DAMPING / (2.0 * math.pi * phys.SPOOL_NATURAL_HZ)
+        return geo.TUBE_LENGTH_M / phys.SPEED_OF_SOUND_M_S + spool
+
     OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains")
 
     @classmethod

@@ -25,3 +25,9 @@ U_MAX_V = 10.0
 #: Standard-litre per minute of air (ISO 6358 reference: 20 degC, 1 atm), kg/s per SLPM.
 #: rho0 = 1.185 kg/m^3 (physics notes); 1 SLPM = 1e-3 m^3 / 60 s.
 KG_S_PER_SLPM = 1.185e-3 / 60.0
+#: Speed of sound in air at 20 degC, m/s: a tube of length L delays flow by L / c.
+SPEED_OF_SOUND_M_S = 343.0
+#: Servovalve spool: natural frequency and damping the controller assumes for the
+#: Festo MPYE (physics notes: "second order, about 100 Hz, damping about 0.7 (?)").
+SPOOL_NATURAL_HZ = 100.0
+SPOOL_DAMPING = 0.7

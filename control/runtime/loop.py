@@ -58,6 +58,7 @@ _X_DES = COLUMN_SLICES["x_des"]
 _XD_DES = COLUMN_SLICES["xd_des"]
 _P0 = COLUMN_SLICES["p_chamber_pa"].start
 _U0 = COLUMN_SLICES["u_spool_v"].start
+_F_DES0 = COLUMN_SLICES["f_des"].start
 _MODE = COLUMN_SLICES["mode"].start
 _SUP_OK = COLUMN_SLICES["supervisor_ok"].start
 
@@ -285,6 +286,8 @@ class Runtime:
         n = u.shape[0]
         row[_P0 : _P0 + n] = self._last_reading.p_chamber_pa
         row[_U0 : _U0 + n] = u
+        if ref.mode is RefMode.CYLINDER_FORCE:  # record what was asked for now
+            row[_F_DES0] = ref.f_now_n
         row[_MODE] = _MODES.index(self.mode)
         row[_SUP_OK] = 0.0 if self.last_trip else 1.0
         self.ring.commit()
@@ -309,7 +312,8 @@ class Runtime:
         if self.mode in (Mode.FAULT, Mode.ESTOPPED):
             self._emit("refused", {"command": "start", "reason": f"runtime is {self.mode.value}"})
             return
-        ctx = TaskContext(self.params.origin, self._emit, self.on_target)
+        ctx = TaskContext(self.params.origin, self._emit, self.on_target,
+                          self.params.actuation_delay_s)
         try:
             task = make_task(spec, ctx)
         except ValueError as exc:

@@ -51,8 +51,9 @@ class Reference:
     x_d: np.ndarray  #: desired position (4,), shoulder frame
     xd_d: np.ndarray  #: desired velocity (4,)
     xdd_d: np.ndarray  #: desired acceleration (4,)
-    f_d_n: float = 0.0  #: desired cylinder force (bench), N
+    f_d_n: float = 0.0  #: desired cylinder force the controller acts on (bench), N
     fd_d_n_s: float = 0.0  #: its rate, N/s
+    f_now_n: float = 0.0  #: desired cylinder force at this tick (for the record), N
     adapt: bool = True  #: update a_hat this tick
 
 
@@ -63,6 +64,11 @@ class TaskContext:
     origin: np.ndarray  #: RBF grid centre as a task vector (4,), shoulder frame
     emit: Callable[[str, dict[str, Any]], None]  #: record an event
     on_target: Callable[[np.ndarray, float, float], None] | None = None  #: (target, t, T)
+    #: How far ahead a task whose reference is known in advance hands it to the
+    #: controller, s: the actuation delay (tube transport plus spool lag) the controller
+    #: believes. Only the force tasks use it: a position reference comes through the
+    #: position law and cannot be previewed.
+    preview_s: float = 0.0
 
 
 class Task:
@@ -276,22 +282,28 @@ class ReachGameTask(Task):
 
 
 class ForceTask(Task):
-    """Cylinder force tracking on the bench: a sine (Figs. 12, 13) or a constant."""
+    """Cylinder force tracking on the bench: a sine (Figs. 12, 13) or a constant.
+
+    The desired force is known in advance, so the controller gets it ``preview_s``
+    ahead: the air it commands now reaches the chamber one actuation delay later. This
+    is not in the paper; ``preview_s = 0`` gives the paper's law.
+    """
 
     kind = "force_sine"
     position_task = False
 
-    def __init__(self, sine: ForceSine) -> None:
+    def __init__(self, sine: ForceSine, preview_s: float = 0.0) -> None:
         self._sine = sine
-        self._t0 = 0.0
+        self.preview_s = preview_s
 
     def start(self, t_s, x_hat):
         self._sine = ForceSine(self._sine.amplitude_n, self._sine.frequency_hz,
                                self._sine.offset_n, t_s)
 
     def reference(self, t_s, x_hat):
-        f, fd = self._sine(t_s)
-        return Reference(RefMode.CYLINDER_FORCE, _zeros(), _zeros(), _zeros(), f, fd)
+        f, fd = self._sine(t_s + self.preview_s)
+        now = self._sine(t_s)[0] if self.preview_s else f
+        return Reference(RefMode.CYLINDER_FORCE, _zeros(), _zeros(), _zeros(), f, fd, now)
 
 
 def default_targets() -> list[list[float]]:
@@ -339,12 +351,14 @@ def make_task(spec: TaskSpec, ctx: TaskContext) -> Task:
         o.pop("patient", None)
         return ReachGameTask(ctx, **o)
     if kind in ("force_sine", "force_hold"):
-        allowed = {"force_amplitude_n", "frequency_hz", "force_n"}
+        allowed = {"force_amplitude_n", "frequency_hz", "force_n", "preview"}
         _check_options(kind, o, allowed)
+        preview = ctx.preview_s if o.get("preview", True) else 0.0
         if kind == "force_hold":
-            return ForceTask(ForceSine(0.0, 0.0, float(o.get("force_n", 20.0))))
-        return ForceTask(ForceSine(float(o.get("force_amplitude_n", 25.0)),
-                                   float(o.get("frequency_hz", 1.0)), float(o.get("force_n", 0.0))))
+            return ForceTask(ForceSine(0.0, 0.0, float(o.get("force_n", 20.0))), preview)
+        sine = ForceSine(float(o.get("force_amplitude_n", 25.0)),
+                         float(o.get("frequency_hz", 1.0)), float(o.get("force_n", 0.0)))
+        return ForceTask(sine, preview)
     raise ValueError(
         f"unknown task kind {kind!r}; known: zero_force, hold, assist, min_jerk, "
         "position_sine, reach_game, force_sine, force_hold"
