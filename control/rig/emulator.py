@@ -106,8 +106,9 @@ class EmulatorStats:
     trips: list[tuple[float, float]] = field(default_factory=list)  #: (trip, last host rx)
 
 
-def make_rig(clock: WallClock, scenario: str | Path | None = None, seed: int = 0,
-             mock: bool = False) -> Rig:
+def make_rig(
+    clock: WallClock, scenario: str | Path | None = None, seed: int = 0, mock: bool = False
+) -> Rig:
     """The rig behind the emulated bridge.
 
     ``control.rig.sim.SimRig`` when it is importable and ``mock`` is false, configured
@@ -345,8 +346,12 @@ class EmulatorServer:
         except proto.ProtocolError as e:
             st.host_rejected += 1
             if e.reason is proto.Reason.VERSION and e.ptype == proto.PacketType.HELLO:
-                self._reject(addr, proto.RejectCode.VERSION, f"speaks v{self.version} only",
-                             nonce=_hello_nonce(data))
+                self._reject(
+                    addr,
+                    proto.RejectCode.VERSION,
+                    f"speaks v{self.version} only",
+                    nonce=_hello_nonce(data),
+                )
             elif addr == self._host_addr:
                 self._status_extra |= proto.Status.CMD_REJECTED
             return
@@ -388,25 +393,36 @@ class EmulatorServer:
             if not host_active:
                 self._go(BridgeState.INACTIVE)
             echo = proto.HeartbeatBody(h.seq, h.timestamp_us)
-            self._send(proto.pack_heartbeat(self._ctl(), self._now_us(), echo,
-                                        version=self.version))
+            self._send(
+                proto.pack_heartbeat(self._ctl(), self._now_us(), echo, version=self.version)
+            )
 
-    def _hello(self, h: proto.Header, body: proto.HelloBody, addr: tuple[str, int],
-               now: float) -> None:
+    def _hello(
+        self, h: proto.Header, body: proto.HelloBody, addr: tuple[str, int], now: float
+    ) -> None:
         st = self.stats
-        busy = (self._host_addr is not None and addr != self._host_addr
-                and self._state in (BridgeState.INACTIVE, BridgeState.ACTIVE))
+        busy = (
+            self._host_addr is not None
+            and addr != self._host_addr
+            and self._state in (BridgeState.INACTIVE, BridgeState.ACTIVE)
+        )
         if busy:
-            self._reject(addr, proto.RejectCode.BUSY, "another host holds the session",
-                         nonce=body.nonce)
+            self._reject(
+                addr, proto.RejectCode.BUSY, "another host holds the session", nonce=body.nonce
+            )
             return
         wd_ms = body.watchdog_ms or round(self.default_watchdog_s * 1000)
         if not WATCHDOG_MIN_MS <= wd_ms <= WATCHDOG_MAX_MS or body.reading_rate_hz not in (
-            0, round(1.0 / self.period_s)
+            0,
+            round(1.0 / self.period_s),
         ):
-            self._reject(addr, proto.RejectCode.BAD_REQUEST,
-                         f"watchdog {WATCHDOG_MIN_MS}-{WATCHDOG_MAX_MS} ms, rate "
-                         f"{round(1.0 / self.period_s)} Hz", nonce=body.nonce)
+            self._reject(
+                addr,
+                proto.RejectCode.BAD_REQUEST,
+                f"watchdog {WATCHDOG_MIN_MS}-{WATCHDOG_MAX_MS} ms, rate "
+                f"{round(1.0 / self.period_s)} Hz",
+                nonce=body.nonce,
+            )
             return
         self.watchdog_s = wd_ms / 1000.0
         self._host_addr = addr
@@ -417,17 +433,26 @@ class EmulatorServer:
         st.last_host_rx_s = now
         info = self.rig.info
         cfg = proto.ConfigBody(
-            body.nonce, info.kind, info.n_cylinders, info.n_chambers, info.n_joints,
-            info.n_accel, info.kind == "cylinder", info.kind == "valve_bench",
-            round(1.0 / self.period_s), wd_ms, self.fw_version, self.name,
+            body.nonce,
+            info.kind,
+            info.n_cylinders,
+            info.n_chambers,
+            info.n_joints,
+            info.n_accel,
+            info.kind == "cylinder",
+            info.kind == "valve_bench",
+            round(1.0 / self.period_s),
+            wd_ms,
+            self.fw_version,
+            self.name,
         )
         self._send(proto.pack_config(self._ctl(), self._now_us(), cfg, version=self.version))
 
-    def _reject(self, addr: tuple[str, int], code: proto.RejectCode, text: str,
-                nonce: int) -> None:
+    def _reject(self, addr: tuple[str, int], code: proto.RejectCode, text: str, nonce: int) -> None:
         body = proto.RejectBody(code, self.version, self.version, nonce, text)
-        self._send_to(proto.pack_reject(self._ctl(), self._now_us(), body, version=self.version),
-                      addr)
+        self._send_to(
+            proto.pack_reject(self._ctl(), self._now_us(), body, version=self.version), addr
+        )
 
     def _watchdog(self, now: float) -> None:
         st = self.stats
@@ -472,8 +497,14 @@ class EmulatorServer:
             self.stats.injected["lagged"] += 1
         self._last_ts_us = max(self._last_ts_us, ts_us)
         body = proto.ReadingBody(
-            self._status(), self._cmd_seq_applied, r.pot_v, r.accel_v,
-            r.p_chamber_pa, r.p_supply_pa, r.force_n, r.flow_slpm,
+            self._status(),
+            self._cmd_seq_applied,
+            r.pot_v,
+            r.accel_v,
+            r.p_chamber_pa,
+            r.p_supply_pa,
+            r.force_n,
+            r.flow_slpm,
         )
         data = proto.pack_reading(self._seq, ts_us, body, version=self.version)
         self.sent_log[self._seq] = data
@@ -514,22 +545,44 @@ def _hello_nonce(data: bytes) -> int:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pneuwrex rig-emulator``."""
-    parser.add_argument("--port", type=int, required=True,
-                        help="UDP port to listen on (0: any free port, printed at start)")
+    parser.add_argument(
+        "--port",
+        type=int,
+        required=True,
+        help="UDP port to listen on (0: any free port, printed at start)",
+    )
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
-    parser.add_argument("--scenario", type=Path, default=None,
-                        help="TOML file whose [rig] and [patient] tables set up the sim")
+    parser.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="TOML file whose [rig] and [patient] tables set up the sim",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rig")
-    parser.add_argument("--mock", action="store_true",
-                        help="serve a MockRig (mirrors commands) instead of the sim")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="stop after this many seconds (default: run until killed)")
+    parser.add_argument(
+        "--mock", action="store_true", help="serve a MockRig (mirrors commands) instead of the sim"
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds (default: run until killed)",
+    )
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="READING rate")
-    parser.add_argument("--spin-us", type=float, default=300.0,
-                        help="spin this long before each sample instead of sleeping")
+    parser.add_argument(
+        "--spin-us",
+        type=float,
+        default=300.0,
+        help="spin this long before each sample instead of sleeping",
+    )
     for name in ("drop", "duplicate", "reorder", "corrupt", "truncate", "stale"):
-        parser.add_argument(f"--{name}-every", type=int, default=0, metavar="N",
-                            help=f"fault injection: {name} every N-th READING")
+        parser.add_argument(
+            f"--{name}-every",
+            type=int,
+            default=0,
+            metavar="N",
+            help=f"fault injection: {name} every N-th READING",
+        )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -537,12 +590,22 @@ def main(args: argparse.Namespace) -> int:
     clock = WallClock(spin_s=args.spin_us * 1e-6)
     rig = make_rig(clock, args.scenario, args.seed, mock=args.mock)
     faults = Faults(
-        drop_every=args.drop_every, duplicate_every=args.duplicate_every,
-        reorder_every=args.reorder_every, corrupt_every=args.corrupt_every,
-        truncate_every=args.truncate_every, stale_every=args.stale_every,
+        drop_every=args.drop_every,
+        duplicate_every=args.duplicate_every,
+        reorder_every=args.reorder_every,
+        corrupt_every=args.corrupt_every,
+        truncate_every=args.truncate_every,
+        stale_every=args.stale_every,
     )
-    server = EmulatorServer(rig, host=args.host, port=args.port, clock=clock,
-                            rate_hz=args.rate_hz, faults=faults, seed=args.seed)
+    server = EmulatorServer(
+        rig,
+        host=args.host,
+        port=args.port,
+        clock=clock,
+        rate_hz=args.rate_hz,
+        faults=faults,
+        seed=args.seed,
+    )
     host, port = server.address
     print(f"rig-emulator listening on {host}:{port} ({type(rig).__name__})", flush=True)
 
@@ -555,8 +618,11 @@ def main(args: argparse.Namespace) -> int:
         server.serve(args.duration)
     finally:
         server.rig.close()
-        print(f"rig-emulator stopped: {server.stats.readings_sent} readings sent",
-              file=sys.stderr, flush=True)
+        print(
+            f"rig-emulator stopped: {server.stats.readings_sent} readings sent",
+            file=sys.stderr,
+            flush=True,
+        )
     return 0
 
 

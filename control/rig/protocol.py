@@ -147,7 +147,11 @@ class ProtocolError(ValueError):
     """
 
     def __init__(
-        self, reason: Reason, message: str, *, version: int | None = None,
+        self,
+        reason: Reason,
+        message: str,
+        *,
+        version: int | None = None,
         ptype: int | None = None,
     ) -> None:
         super().__init__(f"{reason.value}: {message}")
@@ -270,7 +274,11 @@ def _finish(buf: bytearray, n: int) -> bytes:
 
 
 def _packet(
-    ptype: PacketType, seq: int, timestamp_us: int, flags: int, payload: bytes,
+    ptype: PacketType,
+    seq: int,
+    timestamp_us: int,
+    flags: int,
+    payload: bytes,
     version: int,
 ) -> bytes:
     n = HEADER_SIZE + len(payload)
@@ -300,9 +308,17 @@ def pack_config(
     """Pack a CONFIG (bridge -> host)."""
     sensors = (1 if body.has_force else 0) | (2 if body.has_flow else 0)
     payload = _CONFIG.pack(
-        body.nonce & _U32, KIND_CODES[body.kind], body.n_cylinders, body.n_chambers,
-        body.n_joints, body.n_accel, sensors, body.reading_rate_hz, body.watchdog_ms,
-        *body.fw_version, _ascii(body.name, 16),
+        body.nonce & _U32,
+        KIND_CODES[body.kind],
+        body.n_cylinders,
+        body.n_chambers,
+        body.n_joints,
+        body.n_accel,
+        sensors,
+        body.reading_rate_hz,
+        body.watchdog_ms,
+        *body.fw_version,
+        _ascii(body.name, 16),
     )
     return _packet(PacketType.CONFIG, seq, timestamp_us, 0, payload, version)
 
@@ -319,16 +335,38 @@ def pack_reading(
     )
     buf = bytearray(st.size + CRC_SIZE)
     st.pack_into(
-        buf, 0, MAGIC, version, PacketType.READING, flags, st.size - HEADER_SIZE, 0,
-        seq & _U32, timestamp_us & _U64, body.status, body.cmd_seq & _U32, nj, na, nc, 0,
-        *pot.tolist(), *acc.tolist(), *pch.tolist(),
-        body.p_supply_pa, body.force_n, body.flow_slpm,
+        buf,
+        0,
+        MAGIC,
+        version,
+        PacketType.READING,
+        flags,
+        st.size - HEADER_SIZE,
+        0,
+        seq & _U32,
+        timestamp_us & _U64,
+        body.status,
+        body.cmd_seq & _U32,
+        nj,
+        na,
+        nc,
+        0,
+        *pot.tolist(),
+        *acc.tolist(),
+        *pch.tolist(),
+        body.p_supply_pa,
+        body.force_n,
+        body.flow_slpm,
     )
     return _finish(buf, st.size)
 
 
 def pack_command(
-    seq: int, timestamp_us: int, u_spool_v: Sequence[float] | np.ndarray, flags: int, *,
+    seq: int,
+    timestamp_us: int,
+    u_spool_v: Sequence[float] | np.ndarray,
+    flags: int,
+    *,
     version: int = PROTOCOL_VERSION,
 ) -> bytes:
     """Pack a COMMAND (host -> bridge); fewer than eight voltages are padded with 0 V."""
@@ -339,14 +377,27 @@ def pack_command(
         raise ValueError(f"a COMMAND carries {N_COMMAND_VALVES} voltages, got {len(u)}")
     buf = bytearray(_COMMAND_PACKET.size + CRC_SIZE)
     _COMMAND_PACKET.pack_into(
-        buf, 0, MAGIC, version, PacketType.COMMAND, flags, _COMMAND.size, 0, seq & _U32,
-        timestamp_us & _U64, *u,
+        buf,
+        0,
+        MAGIC,
+        version,
+        PacketType.COMMAND,
+        flags,
+        _COMMAND.size,
+        0,
+        seq & _U32,
+        timestamp_us & _U64,
+        *u,
     )
     return _finish(buf, _COMMAND_PACKET.size)
 
 
 def pack_heartbeat(
-    seq: int, timestamp_us: int, body: HeartbeatBody, flags: int = 0, *,
+    seq: int,
+    timestamp_us: int,
+    body: HeartbeatBody,
+    flags: int = 0,
+    *,
     version: int = PROTOCOL_VERSION,
 ) -> bytes:
     """Pack a HEARTBEAT (either way); the host puts its ACTIVE flag in ``flags``."""
@@ -359,7 +410,11 @@ def pack_reject(
 ) -> bytes:
     """Pack a REJECT (bridge -> host), in the bridge's own version."""
     payload = _REJECT.pack(
-        body.code, body.version_min, body.version_max, 0, body.nonce & _U32,
+        body.code,
+        body.version_min,
+        body.version_max,
+        0,
+        body.nonce & _U32,
         _ascii(body.text, 32),
     )
     return _packet(PacketType.REJECT, seq, timestamp_us, 0, payload, version)
@@ -376,8 +431,10 @@ def peek(buf: bytes | bytearray | memoryview) -> tuple[int, int]:
 
 def _length(ptype: PacketType, got: int, want: int, version: int) -> ProtocolError:
     return ProtocolError(
-        Reason.LENGTH, f"{ptype.name} payload of {got} bytes, expected {want}",
-        version=version, ptype=ptype,
+        Reason.LENGTH,
+        f"{ptype.name} payload of {got} bytes, expected {want}",
+        version=version,
+        ptype=ptype,
     )
 
 
@@ -417,13 +474,17 @@ def unpack(
         raise ProtocolError(Reason.CRC, "CRC32 mismatch", version=ver, ptype=ptype_b)
     if version is not None and ver != version:
         raise ProtocolError(
-            Reason.VERSION, f"protocol version {ver}, this end speaks {version}",
-            version=ver, ptype=ptype_b,
+            Reason.VERSION,
+            f"protocol version {ver}, this end speaks {version}",
+            version=ver,
+            ptype=ptype_b,
         )
     if plen != n - _OVERHEAD:
         raise ProtocolError(
-            Reason.LENGTH, f"payload_len {plen} but datagram holds {n - _OVERHEAD}",
-            version=ver, ptype=ptype_b,
+            Reason.LENGTH,
+            f"payload_len {plen} but datagram holds {n - _OVERHEAD}",
+            version=ver,
+            ptype=ptype_b,
         )
     try:
         ptype = PacketType(ptype_b)
@@ -442,21 +503,25 @@ def unpack(
         want = _READING_FIXED.size + 4 * n_float
         if plen != want:
             raise _length(ptype, plen, want, ver)
-        f = np.frombuffer(
-            buf, dtype="<f4", count=n_float, offset=off + _READING_FIXED.size
-        ).astype(np.float64)
+        f = np.frombuffer(buf, dtype="<f4", count=n_float, offset=off + _READING_FIXED.size).astype(
+            np.float64
+        )
         k = nj + na + nc
         body = ReadingBody(
-            status, cmd_seq, f[:nj], f[nj : nj + na], f[nj + na : k], float(f[k]),
-            float(f[k + 1]), float(f[k + 2]),
+            status,
+            cmd_seq,
+            f[:nj],
+            f[nj : nj + na],
+            f[nj + na : k],
+            float(f[k]),
+            float(f[k + 1]),
+            float(f[k + 2]),
         )
     elif ptype is PacketType.COMMAND:
         if plen != _COMMAND.size:
             raise _length(ptype, plen, _COMMAND.size, ver)
         body = CommandBody(
-            np.frombuffer(buf, dtype="<f4", count=N_COMMAND_VALVES, offset=off).astype(
-                np.float64
-            )
+            np.frombuffer(buf, dtype="<f4", count=N_COMMAND_VALVES, offset=off).astype(np.float64)
         )
     elif ptype is PacketType.HEARTBEAT:
         if plen != _HEARTBEAT.size:
@@ -469,15 +534,23 @@ def unpack(
     elif ptype is PacketType.CONFIG:
         if plen != _CONFIG.size:
             raise _length(ptype, plen, _CONFIG.size, ver)
-        nonce, kind, ncyl, nch, nj, na, sensors, rate, wd, fa, fb, fc, name = (
-            _CONFIG.unpack_from(buf, off)
+        nonce, kind, ncyl, nch, nj, na, sensors, rate, wd, fa, fb, fc, name = _CONFIG.unpack_from(
+            buf, off
         )
         if kind not in _KIND_NAMES:
-            raise ProtocolError(Reason.TYPE, f"unknown rig kind {kind}", version=ver,
-                                ptype=ptype_b)
+            raise ProtocolError(Reason.TYPE, f"unknown rig kind {kind}", version=ver, ptype=ptype_b)
         body = ConfigBody(
-            nonce, _KIND_NAMES[kind], ncyl, nch, nj, na, bool(sensors & 1),
-            bool(sensors & 2), rate, wd, (fa, fb, fc),
+            nonce,
+            _KIND_NAMES[kind],
+            ncyl,
+            nch,
+            nj,
+            na,
+            bool(sensors & 1),
+            bool(sensors & 2),
+            rate,
+            wd,
+            (fa, fb, fc),
             name.rstrip(b"\0").decode("ascii", "replace"),
         )
     else:  # REJECT
@@ -487,10 +560,10 @@ def unpack(
         try:
             code_e = RejectCode(code)
         except ValueError:
-            raise ProtocolError(Reason.TYPE, f"unknown reject code {code}", version=ver,
-                                ptype=ptype_b) from None
-        body = RejectBody(code_e, vmin, vmax, nonce,
-                          text.rstrip(b"\0").decode("ascii", "replace"))
+            raise ProtocolError(
+                Reason.TYPE, f"unknown reject code {code}", version=ver, ptype=ptype_b
+            ) from None
+        body = RejectBody(code_e, vmin, vmax, nonce, text.rstrip(b"\0").decode("ascii", "replace"))
     return Packet(header, body)
 
 
@@ -505,7 +578,6 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
     return [
         ("protocol.pack_reading", lambda: pack_reading(42, 1_000_000, reading)),
         ("protocol.unpack_reading", lambda: unpack(reading_bytes)),
-        ("protocol.pack_command",
-         lambda: pack_command(7, 1_000_000, u, COMMAND_FLAG_HOST_ACTIVE)),
+        ("protocol.pack_command", lambda: pack_command(7, 1_000_000, u, COMMAND_FLAG_HOST_ACTIVE)),
         ("protocol.unpack_command", lambda: unpack(command_bytes)),
     ]

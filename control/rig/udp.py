@@ -142,8 +142,8 @@ class UdpRig:
         self.clock: Clock = clock if clock is not None else WallClock()
         self.max_drain = int(max_drain)
         self._expected = info
-        self.info: RigInfo = info if info is not None else RigInfo(
-            "arm", 4, 8, 4, 4, name=f"udp://{host}:{port}"
+        self.info: RigInfo = (
+            info if info is not None else RigInfo("arm", 4, 8, 4, 4, name=f"udp://{host}:{port}")
         )
         self.config: proto.ConfigBody | None = None
         self.stats = UdpRigStats()
@@ -278,8 +278,9 @@ class UdpRig:
             Before ``configure``.
         """
         if self._state is RigState.LOST:
-            raise RigLostError(f"rig at udp://{self.host}:{self.port} is lost: "
-                               f"{self.stats.lost_reason}")
+            raise RigLostError(
+                f"rig at udp://{self.host}:{self.port} is lost: {self.stats.lost_reason}"
+            )
         if self._state is RigState.UNCONFIGURED or self._last is None:
             raise RuntimeError("read() on an unconfigured rig: configure() first")
         now = self.clock.now()
@@ -291,8 +292,9 @@ class UdpRig:
             self._lose(now, "the bridge's watchdog tripped (it vented every chamber)")
         if not fresh and now - st.last_rx_s > self.lost_after_s:
             self._lose(
-                now, f"no valid READING for {1e3 * (now - st.last_rx_s):.1f} ms "
-                f"(limit {1e3 * self.lost_after_s:g} ms)"
+                now,
+                f"no valid READING for {1e3 * (now - st.last_rx_s):.1f} ms "
+                f"(limit {1e3 * self.lost_after_s:g} ms)",
             )
         self._heartbeat_if_idle(now)
         if fresh:
@@ -395,8 +397,9 @@ class UdpRig:
                 if e.ptype == proto.PacketType.REJECT:
                     rej = proto.unpack(data, version=None).body
                     assert isinstance(rej, proto.RejectBody)
-                    detail = (f" (it speaks versions {rej.version_min}-{rej.version_max}: "
-                              f"{rej.text})")
+                    detail = (
+                        f" (it speaks versions {rej.version_min}-{rej.version_max}: {rej.text})"
+                    )
                 raise RigHandshakeError(
                     f"the bridge at udp://{self.host}:{self.port} speaks protocol version "
                     f"{e.version}; this host speaks version {proto.PROTOCOL_VERSION}{detail}"
@@ -415,8 +418,14 @@ class UdpRig:
 
     def _check_config(self, c: proto.ConfigBody) -> None:
         fw = ".".join(str(v) for v in c.fw_version)
-        got = RigInfo(c.kind, c.n_cylinders, c.n_chambers, c.n_joints, c.n_accel,
-                      name=f"udp://{self.host}:{self.port} {c.name} fw {fw}".strip())
+        got = RigInfo(
+            c.kind,
+            c.n_cylinders,
+            c.n_chambers,
+            c.n_joints,
+            c.n_accel,
+            name=f"udp://{self.host}:{self.port} {c.name} fw {fw}".strip(),
+        )
         exp = self._expected
         if exp is not None:
             want = (exp.kind, exp.n_cylinders, exp.n_chambers, exp.n_joints, exp.n_accel)
@@ -437,8 +446,9 @@ class UdpRig:
         self.stats.lost_reason = reason
         self.stats.lost_poll_gap_s = self._read_gap_s
         # Best effort: the bridge's own watchdog vents anyway once we fall silent.
-        self._send_command(np.full(proto.N_COMMAND_VALVES, SAFE_VOLTAGE_V),
-                           proto.COMMAND_FLAG_SAFE_STATE)
+        self._send_command(
+            np.full(proto.N_COMMAND_VALVES, SAFE_VOLTAGE_V), proto.COMMAND_FLAG_SAFE_STATE
+        )
         raise RigLostError(f"rig at udp://{self.host}:{self.port} is lost: {reason}")
 
     def _drain(self, now: float, pending: list[bytes] | None = None) -> bool:
@@ -484,9 +494,14 @@ class UdpRig:
         body = pkt.body
         assert isinstance(body, proto.ReadingBody)
         self._last = Reading(
-            seq=seq, t_s=pkt.header.timestamp_us * 1e-6, pot_v=body.pot_v,
-            accel_v=body.accel_v, p_chamber_pa=body.p_chamber_pa,
-            p_supply_pa=body.p_supply_pa, force_n=body.force_n, flow_slpm=body.flow_slpm,
+            seq=seq,
+            t_s=pkt.header.timestamp_us * 1e-6,
+            pot_v=body.pot_v,
+            accel_v=body.accel_v,
+            p_chamber_pa=body.p_chamber_pa,
+            p_supply_pa=body.p_supply_pa,
+            force_n=body.force_n,
+            flow_slpm=body.flow_slpm,
         )
         st.bridge_status = body.status
         st.last_seq = seq
@@ -537,9 +552,7 @@ class UdpRig:
         if math.isinf(self._floor_s):
             self._floor_s = sample
         else:
-            self._floor_s = min(
-                self._floor_s + MAX_CLOCK_DRIFT * (now - self._floor_at_s), sample
-            )
+            self._floor_s = min(self._floor_s + MAX_CLOCK_DRIFT * (now - self._floor_at_s), sample)
         self._floor_at_s = now
         if sample - self._floor_s > self.max_age_s:
             self.stats.too_old += 1

@@ -136,8 +136,10 @@ def test_faults_are_counted_and_bad_packets_never_returned(emulator):
         time.sleep(0.0005)
     returned += run_for(rig, 0.05)
     inj = em.stats.injected
-    assert all(inj[k] == 10 for k in ("dropped", "duplicated", "reordered", "corrupted",
-                                      "truncated", "stale")), inj
+    assert all(
+        inj[k] == 10
+        for k in ("dropped", "duplicated", "reordered", "corrupted", "truncated", "stale")
+    ), inj
     st = rig.stats
     assert st.duplicates == 10
     assert st.reordered == 10
@@ -243,9 +245,22 @@ def test_hello_with_an_unusable_watchdog_is_refused(emulator):
 def test_killing_the_emulator_process_is_lost_within_50_ms():
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "control.cli", "rig-emulator", "--port", "0", "--mock",
-         "--duration", "20"],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "control.cli",
+            "rig-emulator",
+            "--port",
+            "0",
+            "--mock",
+            "--duration",
+            "20",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         line = proc.stdout.readline()
@@ -324,7 +339,11 @@ def test_bridge_drops_late_commands_and_flags_bad_ones(emulator):
         host.send(proto.pack_hello(1, 0, proto.HelloBody(77, 1000, 0)))
         cfg = host.recv_until(proto.PacketType.CONFIG).body
         assert (cfg.nonce, cfg.watchdog_ms, cfg.reading_rate_hz, cfg.kind) == (
-            77, 1000, 1000, "arm")
+            77,
+            1000,
+            1000,
+            "arm",
+        )
         on = proto.COMMAND_FLAG_HOST_ACTIVE
         host.send(proto.pack_command(5, 0, np.full(8, 6.0), on))
         host.send(proto.pack_command(4, 0, np.full(8, 9.0), on))  # older: dropped
@@ -354,7 +373,11 @@ def test_bridge_answers_a_hello_of_another_version_with_its_own(emulator):
         assert proto.peek(data) == (1, proto.PacketType.REJECT)
         rej = proto.unpack(data).body
         assert (rej.code, rej.version_min, rej.version_max, rej.nonce) == (
-            proto.RejectCode.VERSION, 1, 1, 0xBEEF)
+            proto.RejectCode.VERSION,
+            1,
+            1,
+            0xBEEF,
+        )
         assert em.state is BridgeState.IDLE
     finally:
         host.sock.close()

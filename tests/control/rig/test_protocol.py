@@ -27,9 +27,18 @@ def f32_arrays(n_min: int, n_max: int) -> st.SearchStrategy[np.ndarray]:
 
 
 @settings(max_examples=60, deadline=None)
-@given(seq=U32, ts=U64, status=U32, cmd_seq=U32, pot=f32_arrays(0, 6), acc=f32_arrays(0, 6),
-       pch=f32_arrays(0, 10), sup=F32,
-       force=st.one_of(st.just(math.nan), F32), flow=st.one_of(st.just(math.nan), F32))
+@given(
+    seq=U32,
+    ts=U64,
+    status=U32,
+    cmd_seq=U32,
+    pot=f32_arrays(0, 6),
+    acc=f32_arrays(0, 6),
+    pch=f32_arrays(0, 10),
+    sup=F32,
+    force=st.one_of(st.just(math.nan), F32),
+    flow=st.one_of(st.just(math.nan), F32),
+)
 def test_reading_round_trip(seq, ts, status, cmd_seq, pot, acc, pch, sup, force, flow):
     body = proto.ReadingBody(status, cmd_seq, pot, acc, pch, sup, force, flow)
     data = proto.pack_reading(seq, ts, body)
@@ -54,7 +63,11 @@ def test_reading_round_trip(seq, ts, status, cmd_seq, pot, acc, pch, sup, force,
 def test_command_round_trip(seq, ts, u, flags):
     pkt = proto.unpack(proto.pack_command(seq, ts, u, flags))
     assert (pkt.header.ptype, pkt.header.seq, pkt.header.timestamp_us, pkt.header.flags) == (
-        proto.PacketType.COMMAND, seq, ts, flags)
+        proto.PacketType.COMMAND,
+        seq,
+        ts,
+        flags,
+    )
     assert isinstance(pkt.body, proto.CommandBody)
     np.testing.assert_array_equal(pkt.body.u_spool_v, u)
 
@@ -78,9 +91,19 @@ NAME = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126), max_
 
 
 @settings(max_examples=40, deadline=None)
-@given(seq=U32, ts=U64, nonce=U32, kind=st.sampled_from(list(proto.KIND_CODES)),
-       counts=st.tuples(*[st.integers(0, 255)] * 4), force=st.booleans(), flow=st.booleans(),
-       rate=U16, wd=U16, fw=st.tuples(U16, U16, U16), name=NAME)
+@given(
+    seq=U32,
+    ts=U64,
+    nonce=U32,
+    kind=st.sampled_from(list(proto.KIND_CODES)),
+    counts=st.tuples(*[st.integers(0, 255)] * 4),
+    force=st.booleans(),
+    flow=st.booleans(),
+    rate=U16,
+    wd=U16,
+    fw=st.tuples(U16, U16, U16),
+    name=NAME,
+)
 def test_config_round_trip(seq, ts, nonce, kind, counts, force, flow, rate, wd, fw, name):
     body = proto.ConfigBody(nonce, kind, *counts, force, flow, rate, wd, fw, name)
     pkt = proto.unpack(proto.pack_config(seq, ts, body))
@@ -100,23 +123,39 @@ TEXT = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126), max_
 
 
 @settings(max_examples=40, deadline=None)
-@given(seq=U32, ts=U64, code=st.sampled_from(list(proto.RejectCode)),
-       vmin=st.integers(0, 255), vmax=st.integers(0, 255), nonce=U32, text=TEXT)
+@given(
+    seq=U32,
+    ts=U64,
+    code=st.sampled_from(list(proto.RejectCode)),
+    vmin=st.integers(0, 255),
+    vmax=st.integers(0, 255),
+    nonce=U32,
+    text=TEXT,
+)
 def test_reject_round_trip_in_any_version(seq, ts, code, vmin, vmax, nonce, text):
     body = proto.RejectBody(code, vmin, vmax, nonce, text)
     data = proto.pack_reject(seq, ts, body, version=7)
     with pytest.raises(proto.ProtocolError) as e:
         proto.unpack(data)
     assert (e.value.reason, e.value.version, e.value.ptype) == (
-        proto.Reason.VERSION, 7, proto.PacketType.REJECT)
+        proto.Reason.VERSION,
+        7,
+        proto.PacketType.REJECT,
+    )
     assert proto.unpack(data, version=None).body == body
     assert proto.peek(data) == (7, proto.PacketType.REJECT)
 
 
 def test_reading_layout_matches_the_document():
     """Offsets of docs/rig-protocol.md, read back with an independent format string."""
-    body = proto.ReadingBody(0x0102, 77, np.array([1.0, 2.0, 3.0, 4.0]),
-                             np.array([5.0, 6.0, 7.0, 8.0]), np.arange(8.0) * 1e5, 7.5e5)
+    body = proto.ReadingBody(
+        0x0102,
+        77,
+        np.array([1.0, 2.0, 3.0, 4.0]),
+        np.array([5.0, 6.0, 7.0, 8.0]),
+        np.arange(8.0) * 1e5,
+        7.5e5,
+    )
     data = proto.pack_reading(0xA1B2C3D4, 123_456_789, body)
     assert len(data) == 116
     assert data[0:4] == b"PWRX" and data[4] == 1 and data[5] == 3
@@ -198,8 +237,12 @@ def test_every_single_bit_flip_is_caught(pos, bit):
 
 def test_bench_cases_run():
     cases = dict(proto.bench_cases())
-    assert set(cases) == {"protocol.pack_reading", "protocol.unpack_reading",
-                          "protocol.pack_command", "protocol.unpack_command"}
+    assert set(cases) == {
+        "protocol.pack_reading",
+        "protocol.unpack_reading",
+        "protocol.pack_command",
+        "protocol.unpack_command",
+    }
     assert len(cases["protocol.pack_reading"]()) == 116
     assert cases["protocol.unpack_command"]().header.ptype is proto.PacketType.COMMAND
 

@@ -55,8 +55,12 @@ class FakeBridge:
     def reading(self, seq: int, ts_us: int, status: int = 0) -> bytes:
         """A READING whose pot_v[0] carries its seq, so a test can see which one came."""
         body = proto.ReadingBody(
-            status, 0, np.array([float(seq), 1.0, 2.0, 3.0]), np.full(4, 1.5),
-            np.full(8, 2.0e5), 7.9e5,
+            status,
+            0,
+            np.array([float(seq), 1.0, 2.0, 3.0]),
+            np.full(4, 1.5),
+            np.full(8, 2.0e5),
+            7.9e5,
         )
         return proto.pack_reading(seq, ts_us, body)
 
@@ -80,8 +84,9 @@ def bridge():
     b.close()
 
 
-def handshake(bridge: FakeBridge, rig: UdpRig, first_seq: int = 10,
-              config: proto.ConfigBody | None = None) -> None:
+def handshake(
+    bridge: FakeBridge, rig: UdpRig, first_seq: int = 10, config: proto.ConfigBody | None = None
+) -> None:
     errors: list[BaseException] = []
 
     def run() -> None:
@@ -95,12 +100,29 @@ def handshake(bridge: FakeBridge, rig: UdpRig, first_seq: int = 10,
     hello = bridge.recv_until(proto.PacketType.HELLO)
     assert isinstance(hello.body, proto.HelloBody)
     assert hello.body.watchdog_ms == 50
-    cfg = config or proto.ConfigBody(hello.body.nonce, "arm", 4, 8, 4, 4, False, False,
-                                     1000, 50, (1, 2, 3), "bench-7")
+    cfg = config or proto.ConfigBody(
+        hello.body.nonce, "arm", 4, 8, 4, 4, False, False, 1000, 50, (1, 2, 3), "bench-7"
+    )
     if config is not None:
-        cfg = proto.ConfigBody(hello.body.nonce, *[getattr(config, f) for f in (
-            "kind", "n_cylinders", "n_chambers", "n_joints", "n_accel", "has_force",
-            "has_flow", "reading_rate_hz", "watchdog_ms", "fw_version", "name")])
+        cfg = proto.ConfigBody(
+            hello.body.nonce,
+            *[
+                getattr(config, f)
+                for f in (
+                    "kind",
+                    "n_cylinders",
+                    "n_chambers",
+                    "n_joints",
+                    "n_accel",
+                    "has_force",
+                    "has_flow",
+                    "reading_rate_hz",
+                    "watchdog_ms",
+                    "fw_version",
+                    "name",
+                )
+            ],
+        )
     bridge.send(proto.pack_config(1, 0, cfg))
     bridge.send(bridge.reading(first_seq, bridge_ts(T0_S)))
     t.join(3.0)
@@ -163,8 +185,12 @@ def test_counts_every_bad_packet_and_never_returns_one(bridge):
     r = step(bridge.reading(16, bridge_ts(t + 0.020 - 0.015)), dt_s=0.020)
     assert r.seq == 13 and st.too_old == 1
 
-    other = proto.pack_reading(17, bridge_ts(t + 0.001), proto.ReadingBody(
-        0, 0, np.full(4, 99.0), np.ones(4), np.ones(8), 1.0), version=2)
+    other = proto.pack_reading(
+        17,
+        bridge_ts(t + 0.001),
+        proto.ReadingBody(0, 0, np.full(4, 99.0), np.ones(4), np.ones(8), 1.0),
+        version=2,
+    )
     r = step(other)
     assert r.seq == 13 and st.wrong_version == 1
 
@@ -253,8 +279,11 @@ def test_bridge_watchdog_status_loses_the_rig(bridge):
     rig = make_rig(bridge, clock)
     handshake(bridge, rig)
     clock.sleep_until(T0_S + 0.001)
-    bridge.send(bridge.reading(11, bridge_ts(T0_S + 0.001),
-                               status=proto.Status.WATCHDOG_TRIPPED | proto.Status.SAFE))
+    bridge.send(
+        bridge.reading(
+            11, bridge_ts(T0_S + 0.001), status=proto.Status.WATCHDOG_TRIPPED | proto.Status.SAFE
+        )
+    )
     wait_readable(rig)
     with pytest.raises(RigLostError, match="watchdog"):
         rig.read()
@@ -328,8 +357,9 @@ def test_handshake_accepts_the_expected_rig(bridge):
     hello = bridge.recv_until(proto.PacketType.HELLO)
     cfg = proto.ConfigBody(hello.body.nonce, *[getattr(cfg, f) for f in cfg.__slots__][1:])
     bridge.send(proto.pack_config(1, 0, cfg))
-    body = proto.ReadingBody(0, 0, np.array([4.0]), np.zeros(0), np.array([2e5, 3e5]), 7e5,
-                             force_n=12.5)
+    body = proto.ReadingBody(
+        0, 0, np.array([4.0]), np.zeros(0), np.array([2e5, 3e5]), 7e5, force_n=12.5
+    )
     bridge.send(proto.pack_reading(1, bridge_ts(T0_S), body))
     t.join(3.0)
     assert errors == [None] and rig.info is info
@@ -350,8 +380,20 @@ def test_a_config_for_another_nonce_is_ignored(bridge):
     t = threading.Thread(target=run)
     t.start()
     hello = bridge.recv_until(proto.PacketType.HELLO)
-    wrong = proto.ConfigBody((hello.body.nonce + 1) & 0xFFFF_FFFF, "arm", 4, 8, 4, 4, False,
-                             False, 1000, 50, (0, 1, 0), "old session")
+    wrong = proto.ConfigBody(
+        (hello.body.nonce + 1) & 0xFFFF_FFFF,
+        "arm",
+        4,
+        8,
+        4,
+        4,
+        False,
+        False,
+        1000,
+        50,
+        (0, 1, 0),
+        "old session",
+    )
     bridge.send(proto.pack_config(1, 0, wrong))
     t.join(3.0)
     assert len(errors) == 1 and "no CONFIG" in str(errors[0])
