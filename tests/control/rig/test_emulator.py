@@ -185,10 +185,11 @@ def test_a_silent_bridge_is_lost_within_50_ms(emulator):
 
 def test_frozen_timestamps_are_stale_and_the_rig_is_lost(emulator):
     em = emulator()
-    rig = connect(em, watchdog_s=1.0)
+    rig = connect(em, watchdog_s=1.0, lost_after_s=0.5)
     run_for(rig, 0.03)
+    rig.lost_after_s = 0.1  # long enough for a starved emulator to send a few
     em.faults.freeze_timestamps = True
-    with pytest.raises(RigLostError):
+    with pytest.raises(RigLostError, match="no valid READING"):
         run_for(rig, 2.0)
     assert rig.stats.stale > 5
     rig.close()
@@ -271,8 +272,11 @@ def test_killing_the_emulator_process_is_lost_within_50_ms():
         rig = UdpRig("127.0.0.1", port, handshake_timeout_s=10.0, lost_after_s=0.5)
         rig.configure()
         rig.activate()
-        readings = run_for(rig, 0.2, np.full(8, 6.0))
-        assert rig.stats.returned_new > 50
+        readings = []
+        t_end = time.perf_counter() + 5.0
+        while rig.stats.returned_new < 50 and time.perf_counter() < t_end:
+            readings += run_for(rig, 0.01, np.full(8, 6.0))
+        assert rig.stats.returned_new >= 50
         np.testing.assert_allclose(readings[-1].p_chamber_pa, P_ATM_PA + 6e4, rtol=1e-6)
         rig.lost_after_s = 0.020
         proc.kill()

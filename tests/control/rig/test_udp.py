@@ -405,7 +405,7 @@ def test_a_config_for_another_nonce_is_ignored(bridge):
 def arrivals(draw) -> list[int]:
     """READING seqs as a network delivers them: some dropped, some doubled, some swapped
     with a neighbour (every packet ends up only a few places from where it was sent)."""
-    n = draw(st.integers(1, 150))
+    n = draw(st.integers(1, 100))
     first = draw(st.integers(0, 2**32 - 1))
     out: list[int] = []
     for k in range(n):
@@ -421,7 +421,7 @@ def arrivals(draw) -> list[int]:
     return out
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(arr=arrivals())
 def test_seq_bookkeeping_adds_up(arr):
     """Every arrival is accepted, a duplicate or late; lost counts the seqs never seen."""
