@@ -297,11 +297,18 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
         figs["leakage"] = str(fg.fig_leak({"adaptation on": on, "adaptation off": off},
                                           out_dir / "leakage.png"))
         e_on, e_off = on.metrics["mean_force_error_n"], off.metrics["mean_force_error_n"]
-        claims.append(Claim("Leakage", "with adaptation the held force's mean error is at "
-                            "most 0.5 N", f"{e_on:.3f} N (leak_scale "
-                            f"{base.rig['leak_scale']:g})", bool(e_on <= 0.5)))
+        m_on = on.metrics["mean_measured_force_error_n"]
+        m_off = off.metrics["mean_measured_force_error_n"]
+        claims.append(Claim("Leakage", "with adaptation the held force's mean error (last 5 s, "
+                            "true rod force) is at most 0.5 N",
+                            f"{e_on:.3f} N (leak_scale {base.rig['leak_scale']:g}; l_hat "
+                            f"{on.metrics['leak_estimates_kg_s']} kg/s)", bool(e_on <= 0.5)))
+        claims.append(Claim("Leakage", "the same on the force the controller measures from its "
+                            "pressure sensors (what eq. 18 acts on)", f"{m_on:.3f} N",
+                            bool(m_on <= 0.5)))
         claims.append(Claim("Leakage", "without adaptation a bias remains (> 0.5 N and more "
-                            "than twice the adapted error)", f"{e_off:.3f} N",
+                            "than twice the adapted error, true force)",
+                            f"{e_off:.3f} N (measured force: {m_off:.3f} N)",
                             bool(e_off > 0.5 and e_off > 2 * e_on)))
 
     # ---------------------------------------------------------------- valve map

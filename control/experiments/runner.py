@@ -77,6 +77,7 @@ class _Recorder:
         self.p = z((n, 8))
         self.f_des = z(n) if not arm else z((n, 4))
         self.f_true = z(n) if not arm else z((n, 4))
+        self.f_meas = z(n) if not arm else z((n, 4))
         self.leak_hat = z((n, 8))
         if arm:
             for name in ("x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"):
@@ -94,6 +95,7 @@ class _Recorder:
         self.leak_hat[i, :nch] = s.leak_hat[:nch]
         if self.arm:
             self.f_des[i] = s.f_des
+            self.f_meas[i] = s.f_meas
             self.f_true[i] = ts["cylinder_force_n"]
             self.x[i] = ts["x"]
             self.xd[i] = ts["x_dot"]
@@ -106,6 +108,7 @@ class _Recorder:
             self.F_des[i] = s.F_des
         else:
             self.f_des[i] = s.f_des[0]
+            self.f_meas[i] = s.f_meas[0]
             self.f_true[i] = float(np.asarray(ts["cylinder_force_n"])[0])
         self.i += 1
 
@@ -113,7 +116,7 @@ class _Recorder:
         """The recorded arrays; ``t_s`` and ``x_des`` at the recorded ticks, and the
         full-rate ``u`` and ``t_u_s`` from the telemetry ring when it holds every tick."""
         n = self.i
-        names = ["p", "f_des", "f_true", "leak_hat"]
+        names = ["p", "f_des", "f_true", "f_meas", "leak_hat"]
         if self.arm:
             names += ["x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"]
         out = {k: getattr(self, k)[:n].copy() for k in names}
@@ -289,9 +292,13 @@ def _force_hold_metrics(series) -> dict[str, Any]:
     t = series["t_s"]
     last = t >= t[-1] - 5.0
     err = series["f_true"][last] - series["f_des"][last]
+    # the controller's own view (forces from its pressure sensors, which carry offsets):
+    # the error eq. (18) drives to zero
+    err_meas = series["f_meas"][last] - series["f_des"][last]
     return {
         "mean_force_error_n": float(abs(np.mean(err))),
         "signed_mean_force_error_n": float(np.mean(err)),
+        "mean_measured_force_error_n": float(abs(np.mean(err_meas))),
         "leak_estimates_kg_s": [float(v) for v in series["leak_hat"][-1, :2]],
     }
 

@@ -67,7 +67,7 @@ def test_bad_value_names_the_key(tmp_path, text, key):
 
 
 def test_bad_toml_is_refused_with_the_file_name(tmp_path):
-    with pytest.raises(sc.ScenarioError, match="s.toml: not valid TOML"):
+    with pytest.raises(sc.ScenarioError, match=r"s\.toml: not valid TOML"):
         sc.load_scenario(_write(tmp_path, "[rig\n"))
 
 
