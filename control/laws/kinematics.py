@@ -58,6 +58,7 @@ __all__ = [
     "joint_rates",
     "link_transforms",
     "point_jacobian",
+    "reach_posture",
     "scene_points",
     "solve",
     "task_forces",
@@ -77,8 +78,6 @@ _W0 = 6  # w1..w5b: rows 6..11
 _CB0 = 12  # qc1b..qc4b
 _CR0 = 16  # qc1r..qc4r
 _HAND = 20
-# Home-frame origin of each body: its joint point (row of g).
-_BODY_ORIGIN_ROW = (0, 1, 2, 3, 4)
 # Number of twists acting on body b: bodies 0..3 see joints 1..b+1; the hand also sees
 # the passive parallelogram twist (index 4).
 _N_TWISTS = (1, 2, 3, 4, 5)
@@ -167,16 +166,19 @@ def _poe(q, g):
     th[2] = q[2]
     th[3] = q[3]
     # Forearm parallelogram: the hand body counter-rotates about an axis parallel to
-    # omega_4 through q5, so it stays level (Appendix B prints no such axis; it is the
-    # parallelogram's distal pivot, see docs/kinematics.md).
+    # omega_4 through the hand point q_arm, so it stays level (Appendix B prints no such
+    # axis; it is the parallelogram's distal pivot, see docs/kinematics.md).
     th[4] = -(q[2] + q[3])
+    hand_home = np.empty(3)
+    for i in range(3):
+        hand_home[i] = g[_Q0 + 4, i] + g[_HAND, i]  # q_arm = q5 + hand (eq. 30)
     for k in range(5):
         if k < 4:
             w_home = g[_W0 + k]
             p_home = g[_Q0 + k]
         else:
             w_home = g[_W0 + 3]
-            p_home = g[_Q0 + 4]
+            p_home = hand_home
         if k == 0:
             for i in range(3):
                 ws[k, i] = w_home[i]
@@ -218,6 +220,13 @@ def _point_jac(ws, ps, C, body, p, out):
                 out[0, j] += v0 * c
                 out[1, j] += v1 * c
                 out[2, j] += v2 * c
+
+
+@numba.njit(cache=True)
+def _origin_home(g, body, out):
+    """Home position of a body frame's origin: q1..q4 for bodies 0-3, q_arm for the hand."""
+    for i in range(3):
+        out[i] = g[_Q0 + body, i] if body < 4 else g[_Q0 + 4, i] + g[_HAND, i]
 
 
 @numba.njit(cache=True)
@@ -385,11 +394,13 @@ def link_transforms(q, g):
     E, _, _, _ = _poe(q, g)
     T = np.empty((N_BODIES, 4, 4))
     o = np.empty(3)
+    oh = np.empty(3)
     for b in range(N_BODIES):
         for i in range(4):
             for j in range(4):
                 T[b, i, j] = E[b, i, j]
-        _apply(E[b], g[_BODY_ORIGIN_ROW[b]], o)
+        _origin_home(g, b, oh)
+        _apply(E[b], oh, o)
         for i in range(3):
             T[b, i, 3] = o[i]
     return T
@@ -406,6 +417,7 @@ def body_jacobians(q, g):
     E, ws, ps, C = _poe(q, g)
     J = np.zeros((N_BODIES, 6, 4))
     o = np.empty(3)
+    oh = np.empty(3)
     Jp = np.empty((3, 4))
     for b in range(N_BODIES):
         for k in range(_N_TWISTS[b]):
@@ -414,7 +426,8 @@ def body_jacobians(q, g):
                 if c != 0.0:
                     for i in range(3):
                         J[b, i, j] += ws[k, i] * c
-        _apply(E[b], g[_BODY_ORIGIN_ROW[b]], o)
+        _origin_home(g, b, oh)
+        _apply(E[b], oh, o)
         _point_jac(ws, ps, C, b, o, Jp)
         for i in range(3):
             for j in range(4):
@@ -444,8 +457,9 @@ def point_jacobian(q, g, body, p_body_m):
     # The point's home position: body frame origin + offset (frames are parallel to the
     # shoulder frame at home).
     p_home = np.empty(3)
+    _origin_home(g, body, p_home)
     for i in range(3):
-        p_home[i] = g[_BODY_ORIGIN_ROW[body], i] + p_body_m[i]
+        p_home[i] += p_body_m[i]
     p = np.empty(3)
     _apply(E[body], p_home, p)
     _point_jac(ws, ps, C, body, p, out)
@@ -585,6 +599,76 @@ def inverse_kinematics(
     return q, bool(ok)
 
 
+@numba.njit(cache=True)
+def _cond(A):
+    sv = np.linalg.svd(A)[1]
+    return sv[0] / sv[-1] if sv[-1] > 0.0 else np.inf
+
+
+@numba.njit(cache=True)
+def _reach(p_des, g, q0, q_min, q_max, n_scan, cond_je_max, cond_jc_max):
+    best_q = q0.copy()
+    best = np.inf
+    tz_lo = q_min[0] + q_min[1]
+    tz_hi = q_max[0] + q_max[1]
+    x_des = np.empty(4)
+    for i in range(3):
+        x_des[i] = p_des[i]
+    for n in range(n_scan):
+        x_des[3] = tz_lo + (tz_hi - tz_lo) * n / (n_scan - 1)
+        q, ok = _ik(x_des, g, q0, q_min, q_max, 1e-10, 60, 1e-6)
+        if not ok:
+            continue
+        _, J_e, _, J_c = arm_kinematics(q, g)
+        score = max(_cond(J_e) / cond_je_max, _cond(J_c) / cond_jc_max)
+        if score < best:
+            best = score
+            best_q = q
+    return best_q, best
+
+
+def reach_posture(
+    p_des_m: np.ndarray,
+    g: np.ndarray,
+    q0: np.ndarray | None = None,
+    *,
+    q_min: np.ndarray | None = None,
+    q_max: np.ndarray | None = None,
+    n_scan: int = 25,
+) -> tuple[np.ndarray, float]:
+    """Appendix B inverted for a 3-D hand position, choosing theta_z for conditioning.
+
+    The arm has four joints for a 3-D target, so ``theta_z`` is free. This scans
+    ``n_scan`` values of ``theta_z`` across the joint limits, solves
+    :func:`inverse_kinematics` for each from ``q0`` and keeps the solution with the best
+    score ``max(cond(J_e) / COND_JE_MAX, cond(J_c) / COND_JC_MAX)``. Used to place the
+    RBF grid, for scenario targets and by the simulated patient.
+
+    Returns
+    -------
+    q : (4,) ndarray
+        Best posture found (``q0`` if none converged).
+    score : float
+        Its score; ``<= 1`` means both condition numbers are within their bounds,
+        ``inf`` that no theta_z converged within the limits.
+    """
+    f8 = np.float64
+    q0 = geo.Q_WORK if q0 is None else q0
+    q_min = geo.JOINT_MIN_RAD if q_min is None else q_min
+    q_max = geo.JOINT_MAX_RAD if q_max is None else q_max
+    q, score = _reach(
+        np.ascontiguousarray(p_des_m, dtype=f8),
+        np.ascontiguousarray(g, dtype=f8),
+        np.ascontiguousarray(q0, dtype=f8),
+        np.ascontiguousarray(q_min, dtype=f8),
+        np.ascontiguousarray(q_max, dtype=f8),
+        int(n_scan),
+        float(geo.COND_JE_MAX),
+        float(geo.COND_JC_MAX),
+    )
+    return q, float(score)
+
+
 # --------------------------------------------------------------------------------------
 # Drawing
 # --------------------------------------------------------------------------------------
@@ -625,3 +709,115 @@ def scene_points(q: np.ndarray, g: np.ndarray) -> dict[str, np.ndarray]:
         pts[f"cyl{k + 1}_base"] = at(CYL_BASE_BODY[k], g[_CB0 + k])
         pts[f"cyl{k + 1}_rod"] = at(CYL_ROD_BODY[k], g[_CR0 + k])
     return pts
+
+
+# --------------------------------------------------------------------------------------
+# Workspace report (python -m control.laws.kinematics)
+# --------------------------------------------------------------------------------------
+
+
+def holding_forces(q: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Cylinder forces (N) that hold the sizing load of geometry.SIZING_* still at ``q``.
+
+    Offline sizing aid (not a model of the plant): point masses at mid upper arm (q3 to
+    q4), mid forearm (q4 to the hand point) and the hand, plus ``SIZING_HAND_LOAD_N`` at
+    the hand; returns ``f`` with ``J_c^T f = tau`` and ``tau`` the joint torques that
+    balance gravity.
+    """
+    from control.params.physical import G_M_S2
+
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    pts = scene_points(q, g)
+    T = link_transforms(q, g)
+    tau = np.zeros(4)
+    loads = (
+        (2, 0.5 * (pts["q3"] + pts["q4"]), geo.SIZING_UPPER_ARM_KG * G_M_S2),
+        (3, 0.5 * (pts["q4"] + pts["hand"]), geo.SIZING_FOREARM_KG * G_M_S2),
+        (4, pts["hand"], geo.SIZING_HAND_KG * G_M_S2 + geo.SIZING_HAND_LOAD_N),
+    )
+    for body, p_world, weight_n in loads:
+        p_body = T[body, :3, :3].T @ (p_world - T[body, :3, 3])
+        J = point_jacobian(q, g, body, p_body)
+        tau += J.T @ np.array([0.0, 0.0, weight_n])  # balance = lift the weight
+    _, _, _, J_c = arm_kinematics(q, g)
+    return solve(J_c.T.copy(), tau)
+
+
+def workspace_report(g: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Postures, condition numbers, lengths and holding pressures over the RBF grid.
+
+    Returns a dict of arrays over the 120 centres: ``q`` (4), ``score``, ``cond_je``,
+    ``cond_jc``, ``l`` (4), ``f_hold`` (4), ``p_hold_gauge_pa`` (4, gauge pressure of the
+    chamber that holds ``f_hold`` with the other chamber vented), ``reachable`` (bool).
+    """
+    g = geo.DEFAULT_ARM.packed() if g is None else g
+    C = geo.RBF_CENTRES_M
+    n = C.shape[0]
+    out = {
+        "q": np.zeros((n, 4)), "score": np.zeros(n), "cond_je": np.zeros(n),
+        "cond_jc": np.zeros(n), "l": np.zeros((n, 4)), "f_hold": np.zeros((n, 4)),
+        "p_hold_gauge_pa": np.zeros((n, 4)),
+    }  # fmt: skip
+    a_a = np.array([c.area_a_m2 for c in geo.CYLINDERS])
+    a_b = np.array([c.area_b_m2 for c in geo.CYLINDERS])
+    for i, p in enumerate(C):
+        q, score = reach_posture(p, g, geo.Q_WORK)
+        _, J_e, l, J_c = arm_kinematics(q, g)  # noqa: E741 (the paper's symbol)
+        f = holding_forces(q, g)
+        out["q"][i] = q
+        out["score"][i] = score
+        out["cond_je"][i] = np.linalg.cond(J_e)
+        out["cond_jc"][i] = np.linalg.cond(J_c)
+        out["l"][i] = l
+        out["f_hold"][i] = f
+        out["p_hold_gauge_pa"][i] = np.where(f >= 0.0, f / a_a, -f / a_b)
+    out["reachable"] = out["score"] <= 1.0
+    return out
+
+
+def _main() -> None:
+    g = geo.DEFAULT_ARM.packed()
+    r = workspace_report(g)
+    ok = r["reachable"]
+    print(f"RBF grid: {geo.RBF_GRID_SHAPE} centres, centre {geo.RBF_GRID_CENTRE_M} m")
+    print(f"reachable (cond(J_e) <= {geo.COND_JE_MAX}, cond(J_c) <= {geo.COND_JC_MAX},")
+    print(f"  inside the joint limits): {ok.sum()} of {ok.size} = {ok.mean():.3f}")
+    for key in ("cond_je", "cond_jc"):
+        v = r[key][ok]
+        print(
+            f"{key} over reachable centres: min {v.min():.1f} median {np.median(v):.1f}"
+            f" max {v.max():.1f}"
+        )
+    print("joint   q range over reachable centres (rad)   limits")
+    for j in range(4):
+        qs = r["q"][ok, j]
+        print(
+            f"  {j + 1}     [{qs.min():+.3f}, {qs.max():+.3f}]"
+            f"                  [{geo.JOINT_MIN_RAD[j]:+.2f}, {geo.JOINT_MAX_RAD[j]:+.2f}]"
+        )
+    print("cyl  l over reachable (m)   spec [retracted, extended] (m)   stroke used / stroke")
+    for k, c in enumerate(geo.CYLINDERS):
+        ls = r["l"][ok, k]
+        used = ls.max() - ls.min()
+        print(
+            f"  {k + 1}  [{ls.min():.4f}, {ls.max():.4f}]   [{c.l_retracted_m:.4f},"
+            f" {c.l_extended_m:.4f}]   {used * 1e3:.0f} / {c.stroke_m * 1e3:.0f} mm"
+        )
+    print("cyl  bore/rod (mm)  max |f_hold| (N)  max holding pressure (kPa gauge)")
+    for k, c in enumerate(geo.CYLINDERS):
+        f = np.abs(r["f_hold"][ok, k]).max()
+        p = r["p_hold_gauge_pa"][ok, k].max()
+        print(
+            f"  {k + 1}   {c.bore_m * 1e3:.0f}/{c.rod_m * 1e3:.0f}         {f:7.1f}"
+            f"          {p / 1e3:6.1f}"
+        )
+    q = np.zeros(4)
+    _, J_e, _, J_c = arm_kinematics(q, g)
+    print(
+        f"home pose q = 0: cond(J_e) = {np.linalg.cond(J_e):.3g} (singular),"
+        f" cond(J_c) = {np.linalg.cond(J_c):.2f}"
+    )
+
+
+if __name__ == "__main__":
+    _main()

@@ -53,6 +53,7 @@ __all__ = [
     "RBF_CENTRES_M",
     "RBF_GRID_CENTRE_M",
     "RBF_GRID_SHAPE",
+    "RBF_REACHABLE_FRACTION",
     "RBF_SIGMA_M",
     "RBF_SPACING_M",
     "SIZING_FOREARM_KG",
@@ -88,7 +89,7 @@ V_DEFAULT_M = 6.0 * IN_TO_M
 #: 1.55 in ahead of the elbow axis, to the centre of the grip) and 3.375 in up, so the
 #: grip sits at the height of the elbow axis q4 and the forearm, at home, lies level
 #: along +y. x = 0 keeps the grip in line with q5.
-HAND_IN = (0.0, 10.0, 3.375)
+HAND_IN = (0.0, -1.55, 15.925)
 
 #: Names of the rows of :meth:`ArmGeometry.packed`, in order.
 G_ROW = {
@@ -347,13 +348,25 @@ SIZING_HAND_KG = 0.5
 SIZING_HAND_LOAD_N = 40.0
 
 #: The four arm cylinders, index k drives joint k (docs/kinematics.md, "Cylinders").
-#: Placeholder sizes, replaced below once the workspace length ranges are computed.
+#: Lengths: l_k depends on theta_k alone (each cylinder spans one joint), and over the
+#: joint limits ``python -m control.laws.kinematics`` gives l_1 in [0.2856, 0.3710],
+#: l_2 in [0.4887, 0.5540], l_3 in [0.2446, 0.3033], l_4 in [0.3901, 0.6214] m; each
+#: stroke is the next catalogue stroke above that range plus 2 x 5 mm, centred on it
+#: (>= 7 mm margin at both ends). Bores: cylinders 3 and 4 carry the sizing load
+#: (SIZING_*); the report shows at most about 300 kPa gauge for 3 (63 mm bore) and
+#: 220 kPa for 4 (40 mm) over the reachable grid. Cylinders 1 and 2 turn vertical axes
+#: and carry no weight; 32 mm bores give about 250 N at 350 kPa, some 20-40 N at the
+#: hand. Rods: ISO 15552 / ISO 6432 pairings (12, 16, 20 mm).
 CYLINDERS: tuple[CylinderSpec, ...] = (
-    CylinderSpec("cyl1 (axis 1)", 0.032, 0.012, 0.100, 0.280),
-    CylinderSpec("cyl2 (axis 2)", 0.032, 0.012, 0.100, 0.520),
-    CylinderSpec("cyl3 (axis 3, upper arm)", 0.050, 0.016, 0.100, 0.230),
-    CylinderSpec("cyl4 (axis 4, elbow)", 0.040, 0.016, 0.100, 0.480),
-)
+    CylinderSpec("cyl1 (axis 1)", bore_m=0.032, rod_m=0.012, stroke_m=0.100,
+                 l_retracted_m=0.278),
+    CylinderSpec("cyl2 (axis 2)", bore_m=0.032, rod_m=0.012, stroke_m=0.080,
+                 l_retracted_m=0.481),
+    CylinderSpec("cyl3 (axis 3, upper arm)", bore_m=0.063, rod_m=0.020, stroke_m=0.080,
+                 l_retracted_m=0.234),
+    CylinderSpec("cyl4 (axis 4, elbow)", bore_m=0.040, rod_m=0.016, stroke_m=0.250,
+                 l_retracted_m=0.381),
+)  # fmt: skip
 
 #: Rod extension from the retracted end at which the bench cylinder's rod is held, m
 #: (mid stroke: our choice; the paper gives only the resulting volumes).
@@ -411,18 +424,40 @@ RBF_GRID_SHAPE = (8, 5, 3)
 RBF_SPACING_M = 0.10
 #: Width sigma of each Gaussian, m (Appendix A: 7.62 cm).
 RBF_SIGMA_M = 0.0762
-#: Centre of the grid in the shoulder (task) frame, m. Placeholder, set below.
-RBF_GRID_CENTRE_M = np.array([0.05, 0.40, -0.20])
-#: theta_z at the working posture, rad. Placeholder.
-THETA_Z_WORK_RAD = 0.0
-#: Nominal working posture: actuated angles at the grid centre, rad. Placeholder.
-Q_WORK = np.array([0.8, -0.8, 0.0, 0.0])
-#: Joint limits, rad. Placeholder.
-JOINT_MIN_RAD = np.array([-1.5, -2.5, -1.2, -0.2])
-JOINT_MAX_RAD = np.array([1.5, 2.5, 1.2, 2.5])
+#: Centre of the grid in the shoulder (task) frame, m. Chosen by a search over centres
+#: on a 10 cm lattice (docs/kinematics.md, "Workspace"): it maximises the fraction of
+#: the 120 centres that ``reach_posture`` reaches within the joint limits with both
+#: condition numbers under their bounds. 30 cm to the orthosis side (-x), 25 cm forward,
+#: at shoulder height; the whole 70 x 40 x 20 cm grid cannot be reached (see
+#: RBF_REACHABLE_FRACTION).
+RBF_GRID_CENTRE_M = np.array([-0.30, 0.25, 0.0])
+#: Fraction of the RBF centres reachable with cond(J_e) <= COND_JE_MAX and
+#: cond(J_c) <= COND_JC_MAX inside the joint limits, as measured by
+#: ``python -m control.laws.kinematics`` (89 of 120 = 0.742); the tests check at least
+#: this much.
+RBF_REACHABLE_FRACTION = 0.74
+#: theta_z at the working posture, rad (60 deg: the arm plane points at the grid centre,
+#: which lies 50 deg to the -x side of straight ahead, plus link 1's offset).
+THETA_Z_WORK_RAD = 1.05
+#: Nominal working posture, rad: the solution of ``inverse_kinematics`` for
+#: [RBF_GRID_CENTRE_M, THETA_Z_WORK_RAD] (upper arm 19 deg below horizontal, elbow bent
+#: 110 deg with the HAND_IN reading; the tests check it maps to the grid centre).
+Q_WORK = np.array(
+    [-0.17121481433046395, 1.221214814330464, -0.32815660528996526, 0.35557182009493304]
+)
+#: Joint limits, rad, set by the cylinder strokes (CYLINDERS) and chosen to keep every
+#: moment arm useful and the arm off its singularities (docs/kinematics.md):
+#: theta_1 in +/-0.9 (cylinder 1 lever keeps >= 62 % of its moment arm);
+#: theta_2 in [0.25, 1.6] (J_e is singular at theta_2 = 0, the home pose; cylinder 2's
+#: moment arm peaks at 0.75 and keeps >= 75 %); theta_3 in [-1.0, 0.8] (upper arm from
+#: 57 deg below to 46 deg above horizontal; cylinder 3 keeps >= 48 %);
+#: theta_4 in [-1.3, 0.9] (elbow flexion 16 to 142 deg with HAND_IN; the straight arm
+#: at theta_4 = -pi/2 is singular; cylinder 4 keeps >= 34 %).
+JOINT_MIN_RAD = np.array([-0.9, 0.25, -1.0, -1.3])
+JOINT_MAX_RAD = np.array([0.9, 1.6, 0.8, 0.9])
 #: Condition-number bounds over the RBF grid that the tests check.
-COND_JE_MAX = 100.0
-COND_JC_MAX = 100.0
+COND_JE_MAX = 60.0
+COND_JC_MAX = 4.0
 
 
 def rbf_centres(
