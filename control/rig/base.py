@@ -111,6 +111,9 @@ class Reading:
         Load-cell force on a bench (NaN on a rig without one), N.
     flow_slpm
         Flow-sensor reading on the valve bench (NaN elsewhere), standard l/min.
+    fault
+        Faults the rig reports about itself ("" when healthy), e.g. a real rig's
+        hardware e-stop chain or converter fault; the supervisor trips on any.
     """
 
     seq: int
@@ -121,6 +124,7 @@ class Reading:
     p_supply_pa: float
     force_n: float = float("nan")
     flow_slpm: float = float("nan")
+    fault: str = ""
 
 
 @dataclass(frozen=True, slots=True)

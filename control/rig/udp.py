@@ -502,6 +502,7 @@ class UdpRig:
             p_supply_pa=body.p_supply_pa,
             force_n=body.force_n,
             flow_slpm=body.flow_slpm,
+            fault=_fault_text(body.status),
         )
         st.bridge_status = body.status
         st.last_seq = seq
@@ -558,3 +559,19 @@ class UdpRig:
             self.stats.too_old += 1
             return False
         return True
+
+
+#: Status bits that are faults of the bridge itself (the supervisor trips on them).
+_FAULT_BITS = (
+    proto.Status.WATCHDOG_TRIPPED,
+    proto.Status.ADC_FAULT,
+    proto.Status.SUPPLY_LOW,
+    proto.Status.ESTOP,
+)
+
+
+def _fault_text(status: int) -> str:
+    """Names of the fault bits set in a READING's status word ("" for none)."""
+    if not status & sum(_FAULT_BITS):
+        return ""
+    return ",".join(b.name.lower() for b in _FAULT_BITS if status & b)

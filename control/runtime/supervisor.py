@@ -39,6 +39,7 @@ class Rule(enum.IntEnum):
     OVERRUN = 14
     RIG_LOST = 15
     CONTROLLER_NAN = 16
+    RIG_FAULT = 17
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,9 @@ class Supervisor:
         self._overruns_in_row = 0
 
     def check_reading(self, reading) -> Trip | None:
-        """Sensor health: NaN, ranges, stale and stuck signals, overpressure."""
+        """Sensor health: NaN, ranges, stale and stuck signals, overpressure; rig faults."""
+        if reading.fault:
+            return self._trip(Rule.RIG_FAULT, reading=reading, fault=reading.fault)
         code = _check_reading(reading.pot_v, reading.accel_v, reading.p_chamber_pa, self._lim)
         if code:
             return self._trip(Rule(code), reading=reading)

@@ -444,3 +444,11 @@ def test_seq_bookkeeping_adds_up(arr):
     never = set(range(first + 1, max(unwrapped) + 1)) - set(unwrapped)
     assert st_.lost == len(never)
     assert st_.readings == len(accepted) and st_.stale == 0
+
+
+def test_bridge_fault_bits_become_the_readings_fault_text():
+    from control.rig.protocol import Status
+    from control.rig.udp import _fault_text
+
+    assert _fault_text(int(Status.ACTIVE | Status.CMD_CLIPPED)) == ""
+    assert _fault_text(int(Status.ACTIVE | Status.ESTOP | Status.ADC_FAULT)) == "adc_fault,estop"

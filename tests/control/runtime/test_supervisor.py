@@ -97,3 +97,10 @@ def test_overruns_trip_on_one_long_stall_or_a_burst():
     sup.reset()
     assert [sup.check_timing(0.0008, 0.001) for _ in range(2)] == [None, None]
     assert sup.check_timing(0.0008, 0.001).rule is Rule.OVERRUN
+
+
+def test_a_fault_the_rig_reports_about_itself_trips():
+    r = reading()
+    faulty = type(r)(**{**{f: getattr(r, f) for f in r.__slots__}, "fault": "estop"})
+    trip = Supervisor().check_reading(faulty)
+    assert trip is not None and trip.rule is Rule.RIG_FAULT and trip.values["fault"] == "estop"
