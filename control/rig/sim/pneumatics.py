@@ -225,6 +225,11 @@ def spool_step(dt, u_v, x, v, wn, zeta):
     a = wn * wn * (x_cmd - x) - 2.0 * zeta * wn * v
     v = v + dt * a
     x = x + dt * v
+    # Settled: snap to the command. The decaying error would otherwise sink into
+    # subnormal numbers, which cost the CPU a hundred times more per operation.
+    if abs(x - x_cmd) < 1e-12 and abs(v) < 1e-9:
+        x = x_cmd
+        v = 0.0
     if x > 1.0:
         x = 1.0
         v = min(v, 0.0)
@@ -236,11 +241,14 @@ def spool_step(dt, u_v, x, v, wn, zeta):
 
 @numba.njit(cache=True)
 def chamber_step(dt, p, V, Vdot, sum_km, sum_kdm, pp):
-    """Linearly implicit Euler step of one chamber's pressure.
+    """One step of a chamber's pressure: flow, then volume change (operator splitting).
 
-    ``dp/dt = f(p) = (R T / V) * sum_km - k_c p V' / V``; with ``J = df/dp`` the step is
-    ``p + dt f / (1 - dt J)``, stable for the stiff flow-pressure loop. Clamped above
-    ``p_min``.
+    ``dp/dt = (R T / V) * sum_km - k_c p V' / V``. The flow part is a linearly implicit
+    Euler step, ``p + dt f / (1 - dt J)`` with ``J`` the flow's slope in ``p`` (stable for
+    the stiff flow-pressure loop). The volume part is the polytropic law itself,
+    ``p (V / (V + dt V'))^k_c``, to second order in ``dt V' / V``: an Euler step of it
+    would sit below the polytrope by ``O(dt^2)`` every step, which adds up to a steady
+    loss of the pneumatic spring's energy. Clamped above ``p_min``.
 
     Parameters
     ----------
@@ -250,12 +258,19 @@ def chamber_step(dt, p, V, Vdot, sum_km, sum_kdm, pp):
         Sum of ``k_j * d mdot_j / d p``, kg/(s Pa).
     """
     RT_V = pp[PP_R] * pp[PP_T] / V
-    f = RT_V * sum_km - pp[PP_K_COMP] * p * Vdot / V
-    J = RT_V * sum_kdm - pp[PP_K_COMP] * Vdot / V
-    den = 1.0 - dt * J
+    f = RT_V * sum_km
+    den = 1.0 - dt * RT_V * sum_kdm
     if den < 1.0:
         den = 1.0  # an unstable linearization: fall back to explicit Euler
     p_new = p + dt * f / den
+    eps = dt * Vdot / V
+    k = pp[PP_K_COMP]
+    if abs(eps) < 1e-3:
+        p_new *= 1.0 - k * eps + 0.5 * k * (k + 1.0) * eps * eps
+    elif eps > -1.0:
+        p_new *= (1.0 + eps) ** (-k)
+    else:
+        p_new = pp[PP_P_MIN]
     if p_new < pp[PP_P_MIN]:
         p_new = pp[PP_P_MIN]
     return p_new

@@ -162,6 +162,8 @@ def test_pressure_is_clamped_above_zero():
     # an outflow far larger than the chamber holds, with no slope to stabilize it
     p_new = pn.chamber_step(1e-3, 2e5, 1e-5, 0.0, -1.0, 0.0, pp)
     assert p_new == cfg.gas.p_min_pa
-    # the linearly implicit volume term keeps a fast expansion positive by itself
-    p_exp = pn.chamber_step(1e-3, 2e5, 1e-5, 1.0, 0.0, 0.0, pp)
-    assert 0.0 < p_exp < 2e5
+    # a closed chamber follows the polytrope p V^k_c = const
+    p1 = pn.chamber_step(1e-4, 2e5, 1e-4, -5e-4, 0.0, 0.0, pp)  # V shrinks by 0.05 %
+    assert p1 == pytest.approx(2e5 * (1.0 / (1 - 5e-4)) ** cfg.gas.k_compress, rel=1e-9)
+    p2 = pn.chamber_step(1e-3, 2e5, 1e-4, 0.5, 0.0, 0.0, pp)  # V grows fivefold
+    assert p2 == pytest.approx(2e5 * 6.0 ** -cfg.gas.k_compress, rel=1e-9)
