@@ -126,6 +126,12 @@ class _Recorder:
             out["mode"] = tel["mode"][ticks]
             if self.arm:
                 out["x_des"] = tel["x_des"][ticks]
+            else:
+                # the force asked for at each tick, as the ring records it; the controller
+                # may be handed the reference ahead of time (the force tasks' preview),
+                # and that previewed value is kept as f_des_ctl
+                out["f_des_ctl"] = out["f_des"]
+                out["f_des"] = tel["f_des"][ticks, 0]
             out["t_u_s"] = tel["t_s"]
             out["u"] = tel["u_spool_v"]
         else:

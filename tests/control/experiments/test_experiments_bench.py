@@ -21,11 +21,7 @@ def _force_sine(f_hz: float, smoothing: bool = True, seconds: float = 2.0) -> di
     return run_scenario(s).metrics
 
 
-@pytest.mark.parametrize(
-    "f_hz",
-    [1.0, 2.0, pytest.param(4.0, marks=pytest.mark.xfail(
-        reason="measured 3.97 N with smoothing vs 3.65 N without at 4 Hz", strict=False))],
-)
+@pytest.mark.parametrize("f_hz", [1.0, 2.0, 4.0])
 def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
     on = _force_sine(f_hz, True)
     off = _force_sine(f_hz, False)
@@ -36,7 +32,7 @@ def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
 @pytest.mark.parametrize(
     "f_hz",
     [1.0, 4.0, 10.0, pytest.param(20.0, marks=pytest.mark.xfail(
-        reason="measured amplitude ratio 0.75, lag 75 deg at 20 Hz", strict=False))],
+        reason="measured amplitude ratio 0.75 (lag 28 deg) at 20 Hz", strict=False))],
 )
 def test_fig13_force_tracked_within_the_paper_bounds(f_hz):
     m = _force_sine(f_hz, True, seconds=max(1.0, min(2.0, 30.0 / f_hz)))
