@@ -12,7 +12,7 @@ import time
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, select, text
 
 from server.config import Settings
 from server.crud import new_map
@@ -162,6 +162,10 @@ def _seed(
         assert first is not None
         db.add(new_map(first, learned, grid, final=True))
         db.commit()
+        if engine.dialect.name == "postgresql":
+            # Fresh planner statistics after a bulk load, as autovacuum would gather later.
+            with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+                conn.execute(text("ANALYZE"))
         counts = {
             "patients": db.scalar(select(func.count(Patient.id))),
             "sessions": db.scalar(select(func.count(TherapySession.id))),

@@ -139,3 +139,18 @@ def test_bad_updates_change_nothing(world: World) -> None:
     assert world.client.get(f"{API}/patients?offset=-1", headers=h).status_code == 422
     assert _dump(world) == before
     assert world.app.state.unexpected_errors == 0
+
+
+def test_unexpected_errors_become_a_generic_logged_500(world: World, caplog) -> None:
+    from fastapi.testclient import TestClient
+
+    def boom() -> None:
+        raise ZeroDivisionError("secret internals")
+
+    world.app.add_api_route(f"{API}/boom", boom)
+    client = TestClient(world.app, raise_server_exceptions=False)
+    r = client.get(f"{API}/boom")
+    assert r.status_code == 500 and r.json() == {"detail": "internal server error"}
+    assert "secret" not in r.text
+    assert world.app.state.unexpected_errors == 1
+    assert any("unexpected error" in rec.message for rec in caplog.records)
