@@ -188,5 +188,3 @@ def create_app(settings: Settings, runtime: RuntimeFacade | None = None) -> Fast
 
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     return app
-
-
