@@ -42,8 +42,9 @@ def run_scenario(scenario: Scenario, progress: bool = False):
     return _run(scenario, progress=progress)
 
 
-def reproduce(out_dir: str | Path, quick: bool = False, progress: bool = True) -> dict:
+def reproduce(out_dir: str | Path, quick: bool = False, progress: bool = True,
+              workers: int = 1) -> dict:
     """Every experiment of section 4 (see :func:`control.experiments.report.reproduce`)."""
     from control.experiments.report import reproduce as _reproduce
 
-    return _reproduce(Path(out_dir), quick=quick, progress=progress)
+    return _reproduce(Path(out_dir), quick=quick, progress=progress, workers=workers)

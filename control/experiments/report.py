@@ -99,8 +99,23 @@ def _fmt_mm(v: float) -> str:
     return f"{v * 1e3:.2f} mm"
 
 
+def _run_job(job: tuple[str, Scenario, bool]) -> tuple[str, Any, float]:
+    """Run one job (in a worker process or here); the result loses its series unless kept."""
+    from control.experiments.runner import run_scenario
+
+    key, scenario, keep = job
+    t0 = time.perf_counter()
+    try:
+        r = run_scenario(scenario)
+    except Exception as exc:  # reported in the table, the other runs go on
+        return key, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0
+    if not keep:
+        r.series = {}
+    return key, r, time.perf_counter() - t0
+
+
 class _Runner:
-    """Runs scenarios with a shared progress bar and keeps what the report needs."""
+    """Runs every job of a plan, in worker processes when asked, with one progress bar."""
 
     def __init__(self, total: int, progress: bool) -> None:
         from tqdm import tqdm
@@ -109,33 +124,98 @@ class _Runner:
                         file=sys.stderr)
         self.metrics: dict[str, dict[str, Any]] = {}
         self.wall: dict[str, float] = {}
+        self.results: dict[str, Any] = {}
 
-    def run(self, key: str, s: Scenario, keep_series: bool = True):
-        from control.experiments.runner import run_scenario
-
+    def _store(self, key: str, r: Any, wall: float) -> None:
+        self.results[key] = r
+        self.wall[key] = wall
+        if not isinstance(r, str):
+            self.metrics[key] = r.metrics
         self.bar.set_postfix_str(key)
-        t0 = time.perf_counter()
-        r = run_scenario(s)
-        self.wall[key] = time.perf_counter() - t0
-        self.metrics[key] = r.metrics
         self.bar.update(1)
-        if not keep_series:
-            r.series = {}
+
+    def run_all(self, jobs: list[tuple[str, Scenario, bool]], workers: int) -> None:
+        """Run ``jobs``; longest first when they go to a pool of ``workers`` processes."""
+        if workers <= 1:
+            for job in jobs:
+                self._store(*_run_job(job))
+            return
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        order = sorted(jobs, key=lambda j: -float(j[1].run["duration_s"]))
+        ctx = mp.get_context("spawn")  # no fork of a process holding numba threads
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            for fut in cf.as_completed([pool.submit(_run_job, j) for j in order]):
+                self._store(*fut.result())
+
+    def get(self, key: str):
+        """A finished run; raises with the run's error when it failed."""
+        r = self.results[key]
+        if isinstance(r, str):
+            raise RuntimeError(f"run {key} failed: {r}")
         return r
 
     def close(self) -> None:
         self.bar.close()
 
 
-def _count_runs(p: Plan) -> int:
-    n = 1 + 2 + 2 * len(p.fig12_hz) + len([f for f in p.fig13_hz if f not in p.fig12_hz])
-    n += len(p.sine_hz) + 2 + 2 + 1 + 1 + 1 + 1  # fig14, fig15, leak, valve, push, reach, zf
+def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
+    """Every run of a plan: ``(key, scenario, keep the series for a figure)``."""
+    jobs: list[tuple[str, Scenario, bool]] = []
+    jobs.append(("fig10", _base("fig10_oscillate").replace(run={"duration_s": p.osc_s}), True))
+    base = _base("fig11_effort").replace(run={"duration_s": p.effort_s})
+    for est in ("kalman", "butterworth"):
+        jobs.append((f"fig11_{est}", base.replace(controller={"estimator": est}), True))
+    base = _base("fig12_force_smoothing").replace(run={"duration_s": p.force_s})
+    for f in p.fig12_hz:
+        for on in (False, True):
+            jobs.append((_fig12_key(f, on), base.replace(task={"frequency_hz": f},
+                                                         controller={"smoothing": on}), True))
+    base = _base("fig13_force_response")
+    for f in p.fig13_hz:
+        if f not in p.fig12_hz:
+            dur = max(p.force_s / 2, 20.0 / f) if f >= 10 else p.force_s
+            jobs.append((f"fig13_{f:g}hz", base.replace(task={"frequency_hz": f},
+                                                       run={"duration_s": dur}), True))
+    base = _base("fig14_position_sine").replace(run={"duration_s": p.sine_s})
+    for f in p.sine_hz:
+        jobs.append((f"fig14_{f:g}hz", base.replace(task={"frequency_hz": f}), True))
+    base = _base("fig15_min_jerk").replace(run={"duration_s": p.minjerk_s})
+    for attached in (False, True):
+        jobs.append((f"fig15_{'arm' if attached else 'no_arm'}",
+                     base.replace(patient={"attached": attached}), True))
+    base = _base("leakage_hold").replace(run={"duration_s": p.hold_s})
+    for on in (True, False):
+        jobs.append((f"leak_adaptation_{'on' if on else 'off'}",
+                     base.replace(controller={"leak_adaptation": on}), True))
+    jobs.append(("compliance_push", _base("compliance_push"), False))
+    jobs.append(("impairment_map",
+                 _base("impairment_map").replace(run={"duration_s": p.reach_s}), False))
+    jobs.append(("zero_force",
+                 _base("zero_force").replace(run={"duration_s": p.zero_force_s}), False))
     if p.harsh:
-        n += 4 * 3
-    return n
+        base = _base("fig14_position_sine").replace(run={"duration_s": p.harsh_s},
+                                                    task={"frequency_hz": 1.0})
+        for pname, (table, levels) in HARSH_LEVELS.items():
+            for lv in levels:
+                changes: dict[str, Any] = {table: {pname: lv}}
+                if table == "patient":
+                    changes[table]["attached"] = True
+                jobs.append((_harsh_key(pname, lv), base.replace(**changes), False))
+    return jobs
 
 
-def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict[str, Any]:
+def _fig12_key(f: float, on: bool) -> str:
+    return f"fig12_{f:g}hz_{'smoothing' if on else 'no_smoothing'}"
+
+
+def _harsh_key(pname: str, level: float) -> str:
+    return f"harsh_{pname}_{level:g}"
+
+
+def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
+              workers: int = 1) -> dict[str, Any]:
     """Run every experiment, check the claims, write figures, ``metrics.json``, ``report.md``.
 
     Parameters
@@ -146,6 +226,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
         Shorter runs, fewer frequencies, no harsher-rig sweep.
     progress
         A tqdm bar over the runs on standard error.
+    workers
+        Worker processes for the runs (1: all in this process).
 
     Returns
     -------
@@ -159,7 +241,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     out_dir.mkdir(parents=True, exist_ok=True)
     p = plan(quick)
     t_start = time.perf_counter()
-    R = _Runner(_count_runs(p), progress)
+    jobs = _jobs(p)
+    R = _Runner(len(jobs) + 1, progress)  # + the valve characterization
+    R.run_all(jobs, workers)
     claims: list[Claim] = []
     figs: dict[str, str] = {}
     errors: dict[str, str] = {}
@@ -174,7 +258,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- Fig. 10
     def exp_fig10() -> None:
-        r = R.run("fig10", _base("fig10_oscillate").replace(run={"duration_s": p.osc_s}))
+        r = R.get("fig10")
         figs["fig10"] = str(fg.fig10(r, out_dir / "fig10.png"))
         k, b = r.metrics["kalman"], r.metrics["butterworth"]
         for q, unit, scale in (("position_noise_m", "mm", 1e3),
@@ -188,9 +272,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- Fig. 11
     def exp_fig11() -> None:
-        base = _base("fig11_effort").replace(run={"duration_s": p.effort_s})
-        rk = R.run("fig11_kalman", base.replace(controller={"estimator": "kalman"}))
-        rb = R.run("fig11_butterworth", base.replace(controller={"estimator": "butterworth"}))
+        rk, rb = R.get("fig11_kalman"), R.get("fig11_butterworth")
         figs["fig11"] = str(fg.fig11(rb, rk, out_dir / "fig11.png"))
         ek, eb = rk.metrics["control_effort_v_s"], rb.metrics["control_effort_v_s"]
         claims.append(Claim("Fig. 11", "control effort with Kalman at most half of that with "
@@ -201,12 +283,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     force_runs: dict[tuple[float, bool], Any] = {}
 
     def exp_fig12() -> None:
-        base = _base("fig12_force_smoothing").replace(run={"duration_s": p.force_s})
         for f in p.fig12_hz:
             for on in (False, True):
-                key = f"fig12_{f:g}hz_{'smoothing' if on else 'no_smoothing'}"
-                force_runs[(f, on)] = R.run(key, base.replace(
-                    task={"frequency_hz": f}, controller={"smoothing": on}))
+                force_runs[(f, on)] = R.get(_fig12_key(f, on))
         areas = None
         try:
             from control.rig.sim.params import BenchConfig
@@ -227,16 +306,10 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
                                 f"{zon:.2f} N with, {zoff:.2f} N without", bool(zon < zoff)))
 
     def exp_fig13() -> None:
-        base = _base("fig13_force_response").replace(run={"duration_s": p.force_s})
         runs = []
         for f in p.fig13_hz:
-            r = force_runs.get((f, True))
-            if r is None:
-                dur = max(p.force_s / 2, 20.0 / f) if f >= 10 else p.force_s
-                r = R.run(f"fig13_{f:g}hz", base.replace(task={"frequency_hz": f},
-                                                        run={"duration_s": dur}))
-            else:
-                R.metrics[f"fig13_{f:g}hz"] = r.metrics
+            r = (R.get(_fig12_key(f, True)) if f in p.fig12_hz
+                 else R.get(f"fig13_{f:g}hz"))
             runs.append(r)
             m = r.metrics
             ok = 0.8 <= m["amplitude_ratio"] <= 1.2 and m["phase_lag_deg"] <= 45.0
@@ -250,10 +323,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- Fig. 14
     def exp_fig14() -> None:
-        base = _base("fig14_position_sine").replace(run={"duration_s": p.sine_s})
         runs = []
         for f in p.sine_hz:
-            r = R.run(f"fig14_{f:g}hz", base.replace(task={"frequency_hz": f}))
+            r = R.get(f"fig14_{f:g}hz")
             runs.append(r)
             m = r.metrics
             first, last = m["rms_error_first_m"], m["rms_error_last_m"]
@@ -271,11 +343,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- Fig. 15
     def exp_fig15() -> None:
-        base = _base("fig15_min_jerk").replace(run={"duration_s": p.minjerk_s})
         runs, labels = [], []
         for attached, label in ((False, "orthosis only"), (True, "with a relaxed arm")):
-            key = f"fig15_{'arm' if attached else 'no_arm'}"
-            r = R.run(key, base.replace(patient={"attached": attached}))
+            r = R.get(f"fig15_{'arm' if attached else 'no_arm'}")
             runs.append(r)
             labels.append(label)
             m = r.metrics
@@ -291,9 +361,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- leakage
     def exp_leak() -> None:
-        base = _base("leakage_hold").replace(run={"duration_s": p.hold_s})
-        on = R.run("leak_adaptation_on", base.replace(controller={"leak_adaptation": True}))
-        off = R.run("leak_adaptation_off", base.replace(controller={"leak_adaptation": False}))
+        on, off = R.get("leak_adaptation_on"), R.get("leak_adaptation_off")
         figs["leakage"] = str(fg.fig_leak({"adaptation on": on, "adaptation off": off},
                                           out_dir / "leakage.png"))
         e_on, e_off = on.metrics["mean_force_error_n"], off.metrics["mean_force_error_n"]
@@ -301,15 +369,16 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
         m_off = off.metrics["mean_measured_force_error_n"]
         claims.append(Claim("Leakage", "with adaptation the held force's mean error (last 5 s, "
                             "true rod force) is at most 0.5 N",
-                            f"{e_on:.3f} N (leak_scale {base.rig['leak_scale']:g}; l_hat "
+                            f"{e_on:.3f} N (leak_scale {on.scenario.rig['leak_scale']:g}; l_hat "
                             f"{on.metrics['leak_estimates_kg_s']} kg/s)", bool(e_on <= 0.5)))
         claims.append(Claim("Leakage", "the same on the force the controller measures from its "
                             "pressure sensors (what eq. 18 acts on)", f"{m_on:.3f} N",
                             bool(m_on <= 0.5)))
         claims.append(Claim("Leakage", "without adaptation a bias remains (> 0.5 N and more "
                             "than twice the adapted error, true force)",
-                            f"{e_off:.3f} N (measured force: {m_off:.3f} N)",
-                            bool(e_off > 0.5 and e_off > 2 * e_on)))
+                            f"{e_off:.3f} N", bool(e_off > 0.5 and e_off > 2 * e_on)))
+        claims.append(Claim("Leakage", "the same on the force the controller measures",
+                            f"{m_off:.3f} N", bool(m_off > 0.5 and m_off > 2 * m_on)))
 
     # ---------------------------------------------------------------- valve map
     def exp_valve() -> None:
@@ -327,7 +396,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- compliance
     def exp_push() -> None:
-        r = R.run("compliance_push", _base("compliance_push"), keep_series=False)
+        r = R.get("compliance_push")
         m = r.metrics
         k = m["effective_stiffness_n_m"]
         claims.append(Claim("Compliance (section 2.2)", "effective stiffness 109 N/m: a push "
@@ -339,8 +408,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
 
     # ---------------------------------------------------------------- impairment map
     def exp_reach() -> None:
-        r = R.run("impairment_map", _base("impairment_map").replace(
-            run={"duration_s": p.reach_s}), keep_series=False)
+        r = R.get("impairment_map")
         m = r.metrics
         claims.append(Claim("Impairment map", f"after 5 min of reaching (gravity weakness) "
                             f"map_correlation >= 0.8 (ran {p.reach_s:g} s)",
@@ -350,8 +418,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
                             bool(m["map_correlation"] >= 0.8)))
 
     def exp_zero_force() -> None:
-        r = R.run("zero_force", _base("zero_force").replace(
-            run={"duration_s": p.zero_force_s}), keep_series=False)
+        r = R.get("zero_force")
         m = r.metrics
         claims.append(Claim("Zero force (transparency)", "(no number in the paper)",
                             f"backdrive force RMS {m['backdrive_force_rms_n']:.1f} N, max "
@@ -455,37 +522,33 @@ def _harsh_ok(m: dict[str, Any]) -> tuple[bool, str]:
 
 def _harsh_sweep(R: _Runner, p: Plan) -> dict[str, Any]:
     """Each parameter alone, growing, on the 1 Hz sine of Fig. 14 (the arm attached
-    for the arm's weight), until the Fig. 14 claims fail (last-2-s error at most 5 mm
-    and a third of the first-10-s error, no trip)."""
-    base = _base("fig14_position_sine").replace(run={"duration_s": p.harsh_s},
-                                                task={"frequency_hz": 1.0})
+    for the arm's weight): the largest level before the first at which the Fig. 14
+    claims fail (last-2-s error at most 5 mm and a third of the first-10-s error, no
+    trip). Every level is run, so a failure that comes and goes shows in the table."""
     out: dict[str, Any] = {}
-    for pname, (table, levels) in HARSH_LEVELS.items():
+    for pname, (_table, levels) in HARSH_LEVELS.items():
         rows = []
-        held_to = None
-        failed_at = None
         for lv in levels:
-            changes: dict[str, Any] = {table: {pname: lv}}
-            if table == "patient":
-                changes[table]["attached"] = True
-            s = base.replace(**changes)
-            try:
-                r = R.run(f"harsh_{pname}_{lv:g}", s, keep_series=False)
-                ok, why = _harsh_ok(r.metrics)
-            except Exception as exc:  # a harsh rig may break the run
-                ok, why = False, f"{type(exc).__name__}: {exc}"
+            r = R.results[_harsh_key(pname, lv)]
+            ok, why = (False, r) if isinstance(r, str) else _harsh_ok(r.metrics)
             rows.append({"level": lv, "held": ok, "measured": why})
-            if ok:
-                held_to = lv
-            else:
-                failed_at = lv
+        failed = [row for row in rows if not row["held"]]
+        first_fail = failed[0] if failed else None
+        held_to = None
+        for row in rows:
+            if not row["held"]:
                 break
-        R.bar.update(len(levels) - len(rows))
-        summary = (f"held up to {held_to:g}" if held_to is not None else "failed at the first "
-                   "level") + (f"; failed at {failed_at:g} ({rows[-1]['measured']})"
-                               if failed_at is not None else f" (highest level tried: "
-                               f"{levels[-1]:g})")
-        out[pname] = {"levels": rows, "held_to": held_to, "failed_at": failed_at,
+            held_to = row["level"]
+        if first_fail is None:
+            summary = f"held at every level tried, up to {levels[-1]:g}"
+        elif held_to is None:
+            summary = (f"failed already at {first_fail['level']:g} "
+                       f"({first_fail['measured']})")
+        else:
+            summary = (f"held up to {held_to:g}; failed at {first_fail['level']:g} "
+                       f"({first_fail['measured']})")
+        out[pname] = {"levels": rows, "held_to": held_to,
+                      "failed_at": None if first_fail is None else first_fail["level"],
                       "summary": summary}
     return out
 
@@ -544,11 +607,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="shorter runs, fewer frequencies, no harsher-rig sweep (~1 min)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="worker processes for the runs (default 2; 1 runs them here)")
 
 
 def main(args: argparse.Namespace) -> int:
     """Run ``pneuwrex reproduce``; 0 when every claim held, 1 otherwise."""
-    result = reproduce(args.out, quick=args.quick, progress=not args.no_progress)
+    result = reproduce(args.out, quick=args.quick, progress=not args.no_progress,
+                       workers=max(1, args.workers))
     held = [c["held"] for c in result["claims"]]
     print(json.dumps({"out": str(args.out), "total_wall_s": round(result["total_wall_s"], 1),
                       "held": held.count(True), "not_held": held.count(False),
