@@ -8,21 +8,23 @@ Appendix B, the frames and the sign conventions are in ``docs/kinematics.md``; i
   rotation about its Appendix B axis relative to the previous link (right-hand rule
   about omega_k as printed in eq. 32). Cylinder ``k`` spans joint ``k``: its base sits on
   the body before the joint (ground for cylinder 1), its rod end on the body after it.
-- Passive joints: the forearm parallelogram holds the hand body level, which we write
-  as a passive rotation of ``-(theta_3 + theta_4)`` about an axis parallel to omega_4
-  through q5; the vertical swivels 5 and 5b are held at zero (``theta_5 = theta_5b = 0``),
-  so the hand body turns only about z, by ``theta_z = theta_1 + theta_2``.
-- Task coordinates ``x = [x, y, z, theta_z]``: the hand point ``q_arm`` (eq. 30) in the
-  shoulder frame, m, and the hand body's rotation about z, rad.
+- Passive joints: the hand point q_arm = q5 + hand (eq. 30) rides on the forearm bar,
+  and the forearm parallelogram holds the hand body level. We write that as a passive
+  rotation of ``-(theta_3 + theta_4)`` about an axis parallel to omega_4 through q_arm
+  (the parallelogram's distal pivot, which Appendix B does not print); the vertical
+  swivels 5 and 5b are held at zero (``theta_5 = theta_5b = 0``), so the hand body
+  turns only about z, by ``theta_z = theta_1 + theta_2``.
+- Task coordinates ``x = [x, y, z, theta_z]``: the hand point q_arm in the shoulder
+  frame, m, and the hand body's rotation about z, rad.
 
 Moving rigid bodies (index, name, frame origin at home; every body frame is parallel to
 the shoulder frame at home)::
 
-    0  link1      the link after axis 1 (carries axis 2)        origin q1
-    1  link2      the shoulder block after axis 2 (axis 3)      origin q2
-    2  upper_arm  the upper-arm bar after axis 3 (axis 4)       origin q3
-    3  forearm    the forearm bar after axis 4 (q5b, q5)        origin q4
-    4  hand       the level cuff-and-grip block on q5           origin q5
+    0  link1      the link after axis 1 (carries axis 2)         origin q1
+    1  link2      the shoulder block after axis 2 (axis 3)       origin q2
+    2  upper_arm  the upper-arm bar after axis 3 (axis 4)        origin q3
+    3  forearm    the forearm bar after axis 4 (q5b, q5, grip)   origin q4
+    4  hand       the level cuff-and-grip block, accelerometers  origin q_arm
 
 Cylinder ends: cylinder 1 base on ground, rod on link1; cylinder 2 base on link1, rod
 on link2; cylinder 3 base on link2, rod on upper_arm; cylinder 4 base on upper_arm, rod
@@ -679,7 +681,7 @@ def scene_points(q: np.ndarray, g: np.ndarray) -> dict[str, np.ndarray]:
 
     Keys: ``shoulder`` (origin), ``q1 .. q5, q5b`` (points on the joint axes),
     ``elbow`` (q4, the orthosis elbow axis), ``cuff`` (q5b, forearm cuff swivel),
-    ``wrist`` (q5, the hand block's pivot), ``hand`` (q_arm, the grip), ``accel3`` (the
+    ``wrist`` (q5, the last axis), ``hand`` (q_arm, the grip), ``accel3`` (the
     second accelerometer, ``ACCEL_BASELINE_M`` behind the hand along the hand's own y),
     ``cyl1_base .. cyl4_base`` and ``cyl1_rod .. cyl4_rod``.
     """
