@@ -1,5 +1,7 @@
 """The clinician console in Debian's chromium, driven by Playwright, at 1366 and 768 px.
 
+One flow; on each page the layout is checked (and photographed) at both widths.
+
 Flow: sign in (a wrong password shows the API's message), create a patient (a bad
 field is refused in the form, a duplicate code by the API), plan and start a reaching
 game, watch the live values change, find the STOP button on every page while it runs,
@@ -14,13 +16,12 @@ from __future__ import annotations
 
 import re
 import shutil
-import tempfile
 from pathlib import Path
 
 import pytest
+from browser_helpers import CHROMIUM, SHOTS, check_widths, launch
 from console_stub import EMAIL, PASSWORD, ServerThread, StubState, make_stub_app
 
-CHROMIUM = "/usr/bin/chromium"
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(
@@ -30,68 +31,14 @@ pytestmark = [
 ]
 playwright_api = pytest.importorskip("playwright.sync_api")
 
-SHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
-
-@pytest.fixture(scope="module")
-def browser_context_factory():
-    with playwright_api.sync_playwright() as p:
-        contexts = []
-
-        def make(width: int, height: int):
-            ctx = p.chromium.launch_persistent_context(
-                tempfile.mkdtemp(prefix="pneuwrex-chromium-"),
-                executable_path=CHROMIUM,
-                headless=True,
-                args=ARGS,
-                viewport={"width": width, "height": height},
-            )
-            ctx.set_default_timeout(10_000)
-            contexts.append(ctx)
-            return ctx
-
-        yield make
-        for ctx in contexts:
-            ctx.close()
-
-
-def _no_horizontal_scroll(page) -> None:
-    over = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
-    assert over <= 1, f"page is {over} px wider than the window"
-
-
-def _stop_reachable(page) -> None:
-    stop = page.locator("#estop")
-    playwright_api.expect(stop).to_be_visible()
-    box = stop.bounding_box()
-    vw = page.viewport_size
-    assert box is not None and box["width"] >= 80 and box["height"] >= 80
-    assert box["x"] >= 0 and box["y"] >= 0
-    assert box["x"] + box["width"] <= vw["width"] and box["y"] + box["height"] <= vw["height"]
-    # Fixed: still on screen after scrolling to the bottom.
-    page.evaluate("window.scrollTo(0, document.body.scrollHeight)")
-    box2 = stop.bounding_box()
-    assert box2["y"] + box2["height"] <= vw["height"]
-    page.evaluate("window.scrollTo(0, 0)")
-
-
-@pytest.mark.parametrize(("width", "height"), [(1366, 800), (768, 1024)])
-def test_console_flow(browser_context_factory, width: int, height: int) -> None:
+def test_console_flow() -> None:
     expect = playwright_api.expect
     SHOTS.mkdir(parents=True, exist_ok=True)
     state = StubState()
     app = make_stub_app(state)
-    with ServerThread(app) as srv:
-        ctx = browser_context_factory(width, height)
+    with ServerThread(app) as srv, playwright_api.sync_playwright() as p:
+        ctx = launch(p)
         page = ctx.new_page()
         errors: list[str] = []
         foreign: list[str] = []
@@ -117,6 +64,7 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
         page.click("button[type=submit]")
         page.wait_for_url("**/patients")
         expect(page.locator("#who")).to_contain_text(EMAIL)
+        check_widths(page, "stub_patients", stop=False)
         # No session runs: no STOP button on the list.
         expect(page.locator("#estop")).to_be_hidden()
 
@@ -132,6 +80,7 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
         expect(page.locator("#title")).to_have_text("Patient P-001")
         assert state.patients[1]["upper_arm_length_m"] == pytest.approx(0.31)
         expect(page.locator("#map-meta")).to_contain_text("No impairment map yet")
+        check_widths(page, "stub_patient_new", stop=False)
         # A duplicate code: the API's message is shown beside the form.
         page.goto(srv.url + "/patients")
         page.fill("#new-code", "P-001")
@@ -176,15 +125,13 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
         expect(page.locator("#supervisor")).to_have_text("ok")
         # The 3D view is the viser client on the viewer port the runtime reports.
         assert page.locator("#viewer").get_attribute("src") == "http://127.0.0.1:1/"
-        _stop_reachable(page)
-        _no_horizontal_scroll(page)
-        page.screenshot(path=str(SHOTS / f"session_running_{width}.png"), full_page=True)
+        check_widths(page, "stub_session_running", stop=True)
 
         # While the session runs, every page shows STOP.
         for path in ("/patients", "/patients/1", "/sessions/1/review"):
             page.goto(srv.url + path)
             page.wait_for_selector("#estop", state="visible")
-            _stop_reachable(page)
+            check_widths(page, "", stop=True, shot=False)
         page.goto(srv.url + "/sessions/1")
         expect(page.locator("#mode")).to_have_text("active")
 
@@ -205,7 +152,7 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
         assert ("ack", "1") in state.calls
         page.click("#reset")
         expect(page.locator("#mode")).to_have_text("inactive")
-        page.screenshot(path=str(SHOTS / f"session_stopped_{width}.png"), full_page=True)
+        check_widths(page, "stub_session_stopped", stop=True)
 
         # The session in the history: trials, metrics, a trial's speed and path.
         page.goto(srv.url + "/patients/1")
@@ -223,8 +170,7 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
             " const d = c.getContext('2d').getImageData(c.width * 0.2, c.height * 0.1, 1, 1)"
             ".data; return d[3] === 255 && !(d[0] === d[1] && d[1] === d[2]); })()"
         )
-        _no_horizontal_scroll(page)
-        page.screenshot(path=str(SHOTS / f"patient_{width}.png"), full_page=True)
+        check_widths(page, "stub_patient", stop=False)
         row.get_by_role("link", name="Review").click()
         page.wait_for_url("**/sessions/1/review")
         expect(page.locator("#trials tbody tr")).to_have_count(6)
@@ -238,8 +184,7 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
         with page.expect_download() as dl:
             page.click("#csv")
         assert Path(dl.value.path()).read_text().startswith("trial,reached")
-        _no_horizontal_scroll(page)
-        page.screenshot(path=str(SHOTS / f"review_{width}.png"), full_page=True)
+        check_widths(page, "stub_review", stop=False)
 
         # Sign out: the token is gone and pages send the browser back to sign-in.
         page.get_by_role("button", name="Sign out").click()
@@ -249,3 +194,4 @@ def test_console_flow(browser_context_factory, width: int, height: int) -> None:
 
         assert errors == []
         assert foreign == [], f"pages fetched from elsewhere: {foreign}"
+        ctx.close()

@@ -314,6 +314,15 @@ async function connect() {
 
 // ---------------------------------------------------------------- alarms
 
+/** When an alarm happened: its wall-clock time, and the runtime clock if given in seconds. */
+function alarmTime(a) {
+  const parts = [];
+  if (a.created_at) parts.push(fmtDate(a.created_at));
+  if (typeof a.t === "number") parts.push(`runtime t = ${a.t.toFixed(1)} s`);
+  else if (a.t) parts.push(fmtDate(a.t));
+  return parts.join(" · ");
+}
+
 async function loadAlarms() {
   const box = document.getElementById("alarms");
   try {
@@ -327,7 +336,7 @@ async function loadAlarms() {
         el(
           "div",
           { class: "alarm", role: a.priority === "high" ? "alert" : undefined },
-          el("div", {}, el("span", { class: `badge ${a.priority}` }, a.priority), " ", el("strong", {}, a.kind), ": ", a.message, el("br"), el("span", { class: "hint" }, fmtDate(a.t))),
+          el("div", {}, el("span", { class: `badge ${a.priority}` }, a.priority), " ", el("strong", {}, a.kind), ": ", a.message, el("br"), el("span", { class: "hint" }, alarmTime(a))),
           a.acknowledged_at
             ? el("span", { class: "hint" }, `acknowledged ${fmtDate(a.acknowledged_at)}`)
             : el(
