@@ -17,7 +17,7 @@ from sqlalchemy import func, insert, select, text
 from server.config import Settings
 from server.crud import new_map
 from server.db import make_engine, make_session_factory
-from server.impairment import grid_spec
+from server.impairment import default_grid
 from server.migrate import upgrade
 from server.models import (
     AuthToken,
@@ -151,7 +151,7 @@ def _seed(
                 for name, width in _COLUMNS.items():
                     cols[name] = rng.normal(size=(n, width))
                 db.add(encode_chunk(sid, cols))
-        grid = grid_spec(settings.rbf_grid_centre_m)
+        grid = default_grid()
         learned = {
             "version": 1,
             "a_hat": rng.normal(size=360).tolist(),

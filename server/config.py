@@ -38,9 +38,6 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1 << 20, gt=0, description="larger request bodies get 413")
     recorder_period_s: float = Field(1.0, gt=0.0, description="telemetry drain period")
     map_snapshot_period_s: float = Field(10.0, gt=0.0, description="map snapshot period")
-    #: Centre of the RBF grid in the shoulder frame (m). Used only to describe stored
-    #: impairment maps (centres and forces); the controller owns the grid it learns on.
-    rbf_grid_centre_m: tuple[float, float, float] = (0.0, 0.45, -0.15)
 
     @field_validator("rig")
     @classmethod

@@ -6,47 +6,40 @@ from typing import Any
 
 import numpy as np
 
-__all__ = [
-    "GRID_SHAPE",
-    "GRID_SIGMA_M",
-    "GRID_SPACING_M",
-    "grid_centres",
-    "grid_spec",
-    "map_forces",
-    "map_summary",
-]
+from control.laws.position import rbf_centres
+from control.params import geometry as geo
 
-#: Eight divisions left to right (x), five in and out (y), three down to up (z).
-GRID_SHAPE = (8, 5, 3)
-#: Grid spacing, m (10 cm, Appendix A).
-GRID_SPACING_M = 0.1
-#: RBF width sigma, m (7.62 cm, Appendix A).
-GRID_SIGMA_M = 0.0762
+__all__ = ["default_grid", "grid_centres", "grid_of", "grid_spec", "map_forces", "map_summary"]
 
 
-def grid_spec(centre_m: tuple[float, float, float] | list[float]) -> dict[str, Any]:
-    """The grid description stored with every map."""
+def grid_spec(centre_m) -> dict[str, Any]:
+    """A grid description with the controller's spacing, shape and sigma about a centre."""
     return {
         "centre_m": [float(c) for c in centre_m],
-        "spacing_m": GRID_SPACING_M,
-        "shape": list(GRID_SHAPE),
-        "sigma_m": GRID_SIGMA_M,
+        "spacing_m": float(geo.RBF_SPACING_M),
+        "shape": list(geo.RBF_GRID_SHAPE),
+        "sigma_m": float(geo.RBF_SIGMA_M),
     }
 
 
-def grid_centres(grid: dict[str, Any]) -> np.ndarray:
-    """RBF centres mu_n, shape (N, 3), in C order over (x, y, z): z varies fastest.
+def default_grid() -> dict[str, Any]:
+    """The controller's RBF grid (control.params.geometry), as stored with every map."""
+    return grid_spec(geo.RBF_GRID_CENTRE_M)
 
-    The order must match the controller's a_hat layout (n = (ix * ny + iy) * nz + iz).
-    """
-    shape = tuple(int(s) for s in grid["shape"])
-    h = float(grid["spacing_m"])
-    axes = [
-        float(c) + h * (np.arange(n) - (n - 1) / 2.0)
-        for c, n in zip(grid["centre_m"], shape, strict=True)
-    ]
-    X, Y_, Z = np.meshgrid(*axes, indexing="ij")
-    return np.stack([X.ravel(), Y_.ravel(), Z.ravel()], axis=1)
+
+def grid_of(learned: dict[str, Any]) -> dict[str, Any]:
+    """The grid a learned state was learned on: its own record, else the controller's."""
+    grid = learned.get("grid")
+    return dict(grid) if grid else default_grid()
+
+
+def grid_centres(grid: dict[str, Any]) -> np.ndarray:
+    """RBF centres mu_n, shape (N, 3), in the controller's a_hat order."""
+    return rbf_centres(
+        np.asarray(grid["centre_m"], dtype=float),
+        float(grid["spacing_m"]),
+        tuple(int(s) for s in grid["shape"]),
+    )
 
 
 def map_forces(a_hat: np.ndarray | list[float], grid: dict[str, Any]) -> np.ndarray:

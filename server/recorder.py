@@ -25,7 +25,7 @@ from control.analysis.reaching import reach_metrics
 from control.runtime.api import Event, RuntimeFacade
 from server.config import Settings
 from server.crud import new_map
-from server.impairment import grid_spec
+from server.impairment import grid_of
 from server.live import LiveState
 from server.models import Alarm, SafetyEvent, TherapySession, Trial
 from server.telemetry import encode_chunk
@@ -287,7 +287,7 @@ class Recorder:
         if session is None:
             return
         learned = self.runtime.export_learned()
-        db.add(new_map(session, learned, grid_spec(self.settings.rbf_grid_centre_m), final=False))
+        db.add(new_map(session, learned, grid_of(learned), final=False))
 
     def _trim_buffer(self) -> None:
         if not self._buf_t:

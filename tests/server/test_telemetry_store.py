@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from control.params.geometry import RBF_SIGMA_M as GRID_SIGMA_M
 from control.runtime.api import TELEMETRY_COLUMNS
-from server.impairment import GRID_SIGMA_M, grid_centres, grid_spec, map_forces, map_summary
+from server.impairment import grid_centres, grid_spec, map_forces, map_summary
 from server.telemetry import decimate_indices, decode_chunk, encode_chunk
 
 

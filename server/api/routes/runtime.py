@@ -16,7 +16,7 @@ from server import audit
 from server.api.deps import CurrentUser, DbDep, LiveDep, RuntimeDep, SettingsDep, own_session
 from server.api.routes.alarms import visible_alarms
 from server.crud import latest_map, new_map
-from server.impairment import grid_spec
+from server.impairment import grid_of
 from server.models import Alarm, TherapySession, User, utcnow
 from server.schemas import RuntimeStart, RuntimeStatus, TaskIn
 
@@ -187,7 +187,7 @@ def _finish(
     session = db.get(TherapySession, session_id)
     assert session is not None
     learned = runtime.export_learned()
-    grid = grid_spec(request.app.state.settings.rbf_grid_centre_m)
+    grid = grid_of(learned)
     # A stopped session's map is final (the next session starts from it); after an
     # e-stop it is kept only as a snapshot, so a run that ended in alarm is not the default.
     row = new_map(session, learned, grid, final=new_status == "completed")
