@@ -56,15 +56,18 @@ __all__ = [
     "cylinder_lengths",
     "cylinder_rates",
     "forward_kinematics",
+    "holding_forces",
     "inverse_kinematics",
     "joint_rates",
     "link_transforms",
+    "plot_arm",
     "point_jacobian",
     "reach_posture",
     "scene_points",
     "solve",
     "task_forces",
     "task_jacobian",
+    "workspace_report",
 ]
 
 #: Names of the moving bodies, in the order of :func:`link_transforms`.
@@ -777,7 +780,58 @@ def workspace_report(g: np.ndarray | None = None) -> dict[str, np.ndarray]:
     return out
 
 
+def plot_arm(path: str, g: np.ndarray | None = None) -> None:
+    """Draw the arm at home and at Q_WORK with the RBF grid (top and side views) to a file."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = geo.DEFAULT_ARM.packed() if g is None else g
+    r = workspace_report(g)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2))
+    chain = ("q1", "q2", "q3", "q4", "q5", "hand")
+    for ax, (i, j), title in zip(
+        axes,
+        ((0, 1), (1, 2)),
+        ("top view (x right, y forward)", "side view (y, z up)"),
+        strict=True,
+    ):
+        c = geo.RBF_CENTRES_M
+        ok = r["reachable"]
+        ax.scatter(c[ok, i], c[ok, j], s=8, c="tab:green", label="RBF centre, reachable")
+        ax.scatter(c[~ok, i], c[~ok, j], s=8, c="tab:red", marker="x", label="not reachable")
+        for q, style, lab in ((np.zeros(4), "--", "home q = 0"), (geo.Q_WORK, "-", "Q_WORK")):
+            pts = scene_points(q, g)
+            P = np.array([pts[n] for n in chain])
+            ax.plot(P[:, i], P[:, j], style, c="k", marker="o", ms=3, label=lab)
+            for k in range(4):
+                b, e = pts[f"cyl{k + 1}_base"], pts[f"cyl{k + 1}_rod"]
+                ax.plot(
+                    [b[i], e[i]],
+                    [b[j], e[j]],
+                    style,
+                    c=f"C{k}",
+                    lw=2.5,
+                    label=f"cylinder {k + 1}" if lab == "Q_WORK" else None,
+                )
+        ax.plot(0, 0, "k*", ms=10)
+        ax.set_aspect("equal")
+        ax.set_title(title)
+        ax.set_xlabel("xyz"[i] + " (m)")
+        ax.set_ylabel("xyz"[j] + " (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def _main() -> None:
+    import sys
+
+    if len(sys.argv) > 2 and sys.argv[1] == "--plot":
+        plot_arm(sys.argv[2])
+        return
     g = geo.DEFAULT_ARM.packed()
     r = workspace_report(g)
     ok = r["reachable"]

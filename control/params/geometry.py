@@ -84,11 +84,16 @@ UA_DEFAULT_M = 11.0 * IN_TO_M
 #: Default shoulder offset v, m (6 in, brief).
 V_DEFAULT_M = 6.0 * IN_TO_M
 
-#: Hand offset from q5 in the hand body's frame, inches. Appendix B leaves ``hand`` to
-#: the patient. Our choice: 10 in forward (a forearm from the cuff swivel q5, which sits
-#: 1.55 in ahead of the elbow axis, to the centre of the grip) and 3.375 in up, so the
-#: grip sits at the height of the elbow axis q4 and the forearm, at home, lies level
-#: along +y. x = 0 keeps the grip in line with q5.
+#: Hand offset from q5, inches, in the home frame: q_arm = q5 + hand (eq. 30). Appendix B
+#: leaves ``hand`` to the patient. Our choice puts the grip 12.55 in (31.9 cm, an adult
+#: elbow-to-grip length) straight above the elbow axis q4 at home, i.e. the elbow is bent
+#: 90 deg in the home pose: -1.55 in along y brings it back over q4, +15.925 in along z
+#: climbs 3.375 in from q5 up to q4's height and 12.55 in beyond. Why 90 deg: the
+#: printed cylinder-4 lever (qc4r) gives its peak moment arm at theta_4 = -0.41 and none
+#: at +1.45 and -1.75 rad, so with the elbow at 90 deg at home the cylinder covers human
+#: elbow flexion from about 0 to 170 deg with its best leverage near 67 deg, while a
+#: straight-arm home would lose all leverage at 83 deg of flexion. x = 0 keeps the grip
+#: in line with q5 (and, at home, with the shoulder).
 HAND_IN = (0.0, -1.55, 15.925)
 
 #: Names of the rows of :meth:`ArmGeometry.packed`, in order.
@@ -447,12 +452,12 @@ Q_WORK = np.array(
 )
 #: Joint limits, rad, set by the cylinder strokes (CYLINDERS) and chosen to keep every
 #: moment arm useful and the arm off its singularities (docs/kinematics.md):
-#: theta_1 in +/-0.9 (cylinder 1 lever keeps >= 62 % of its moment arm);
+#: theta_1 in +/-0.9 (cylinder 1 keeps >= 56 % of its peak moment arm);
 #: theta_2 in [0.25, 1.6] (J_e is singular at theta_2 = 0, the home pose; cylinder 2's
-#: moment arm peaks at 0.75 and keeps >= 75 %); theta_3 in [-1.0, 0.8] (upper arm from
+#: moment arm peaks at 0.82 and keeps >= 68 %); theta_3 in [-1.0, 0.8] (upper arm from
 #: 57 deg below to 46 deg above horizontal; cylinder 3 keeps >= 48 %);
 #: theta_4 in [-1.3, 0.9] (elbow flexion 16 to 142 deg with HAND_IN; the straight arm
-#: at theta_4 = -pi/2 is singular; cylinder 4 keeps >= 34 %).
+#: at theta_4 = -pi/2 is singular; cylinder 4 keeps >= 40 %).
 JOINT_MIN_RAD = np.array([-0.9, 0.25, -1.0, -1.3])
 JOINT_MAX_RAD = np.array([0.9, 1.6, 0.8, 0.9])
 #: Condition-number bounds over the RBF grid that the tests check.
