@@ -285,6 +285,14 @@ class ArmScene:
     def _build(self) -> None:
         scene = self.server.scene
         scene.set_up_direction("+z")
+        # The patient's view: from behind and above the shoulder, looking forward into
+        # the workspace (the centre of the RBF grid), z up.
+        centre = np.asarray(geo.RBF_GRID_CENTRE_M, dtype=np.float64)
+        self.server.initial_camera.position = (0.15, -0.75, 0.55)
+        self.server.initial_camera.look_at = tuple(centre)
+        self.server.gui.configure_theme(
+            control_layout="collapsible", show_share_button=False, show_logo=False
+        )
         h = self.handles
         h["grid_floor"] = scene.add_grid(
             "/floor", width=1.5, height=1.5, cell_size=0.1, position=(0.0, 0.3, -0.6)
@@ -325,14 +333,14 @@ class ArmScene:
         h["score"] = scene.add_label(
             "/game/score",
             "",
-            position=geo.RBF_GRID_CENTRE_M + np.array([0.0, 0.0, 0.3]),
+            position=geo.RBF_GRID_CENTRE_M + np.array([0.0, 0.0, 0.4]),
             font_screen_scale=1.6,
             visible=False,
         )
         h["feedback"] = scene.add_label(
             "/game/feedback",
             "Target reached!",
-            position=geo.RBF_GRID_CENTRE_M + np.array([0.0, 0.0, 0.22]),
+            position=geo.RBF_GRID_CENTRE_M + np.array([0.0, 0.0, 0.2]),
             font_screen_scale=2.0,
             visible=False,
         )
