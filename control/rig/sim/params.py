@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from control.params import geometry as _geo
 from control.params.physical import G_M_S2, K_AIR, P_ATM_PA, R_AIR_J_KG_K, T_AIR_K
 
 __all__ = [
@@ -167,31 +168,41 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class ArmConfig:
-    """Masses and joints of the orthosis (per actuated-joint body of the kinematics).
+    """Masses and joints of the orthosis (bodies of ``control.laws.kinematics``).
 
-    Link masses and inertias are plausible values for an aluminium exoskeleton of the
-    WREX type; the paper gives none.
+    Bodies, in order: link1, link2, upper_arm, forearm, hand. Masses and inertias are
+    plausible values for an aluminium exoskeleton of the WREX type carrying cylinders;
+    the paper gives none. Each body's inertia is isotropic (a sphere-like lump): simple,
+    and its world-frame inertia does not depend on the body's rotation.
     """
 
-    link_mass_kg: tuple[float, ...] = _p((1.2, 1.0, 0.8, 0.6), "kg", "assumed (?)", 0.0,
-                                         50.0, length=4, doc="bodies 1-4")
-    link_inertia_kg_m2: tuple[float, ...] = _p((0.012, 0.010, 0.006, 0.004), "kg m^2",
-                                               "assumed (?)", 0.0, 10.0, length=4,
-                                               doc="about each principal axis (isotropic)")
+    link_mass_kg: tuple[float, ...] = _p((1.0, 0.8, 1.5, 1.0, 0.5), "kg", "assumed (?): "
+                                         "near control.params.geometry's sizing masses",
+                                         0.0, 50.0, length=5, doc="bodies 0-4")
+    link_inertia_kg_m2: tuple[float, ...] = _p((0.004, 0.003, 0.010, 0.006, 0.001),
+                                               "kg m^2", "assumed (?): m L^2 / 12 of bars",
+                                               0.0, 10.0, length=5,
+                                               doc="about the centre of mass, isotropic")
     com_fraction: float = _p(0.5, "-", "assumed (?)", 0.0, 1.0,
-                             doc="centre of mass along each link, from its joint")
+                             doc="centre of mass from a body's joint toward the next one")
     joint_viscous_n_m_s: float = _p(0.05, "N m s/rad", "assumed (?)", 0.0, 100.0)
-    q_min_rad: tuple[float, ...] = _p((-1.6, -2.2, -1.0, -1.2), "rad", "assumed (?)",
-                                      -6.3, 6.3, length=4)
-    q_max_rad: tuple[float, ...] = _p((1.6, 2.2, 1.0, 1.2), "rad", "assumed (?)",
-                                      -6.3, 6.3, length=4)
-    stop_k_n_m_rad: float = _p(2000.0, "N m/rad", "assumed (?)", 0.0, 1e7)
-    stop_c_n_m_s_rad: float = _p(20.0, "N m s/rad", "assumed (?)", 0.0, 1e5)
-    q0_rad: tuple[float, ...] = _p((0.6, -1.2, 0.0, 0.0), "rad", "assumed (?)", -6.3, 6.3,
-                                   length=4, doc="initial pose")
+    q_min_rad: tuple[float, ...] = _p(tuple(float(v) for v in _geo.JOINT_MIN_RAD), "rad",
+                                      "control.params.geometry", -6.3, 6.3, length=4)
+    q_max_rad: tuple[float, ...] = _p(tuple(float(v) for v in _geo.JOINT_MAX_RAD), "rad",
+                                      "control.params.geometry", -6.3, 6.3, length=4)
+    stop_k_n_m_rad: float = _p(2000.0, "N m/rad", "assumed (?)", 0.0, 1e7,
+                               doc="joint-limit stop stiffness")
+    stop_c_n_m_s_rad: float = _p(20.0, "N m s/rad", "assumed (?)", 0.0, 1e5,
+                                 doc="joint-limit stop damping (only while in the stop)")
+    q0_rad: tuple[float, ...] = _p(tuple(float(v) for v in _geo.Q_WORK), "rad",
+                                   "control.params.geometry (Q_WORK)", -6.3, 6.3, length=4,
+                                   doc="initial pose")
     gravity_m_s2: float = _p(G_M_S2, "m/s^2", "control.params.physical", 0.0, 100.0)
-    hand_in: tuple[float, ...] = _p((0.0, 4.0, 0.0), "in", "assumed (?)", -50.0, 50.0,
-                                    length=3, doc="hand point from the last axis")
+    hand_in: tuple[float, ...] = _p(tuple(float(v) for v in _geo.HAND_IN), "in",
+                                    "control.params.geometry (HAND_IN)", -50.0, 50.0,
+                                    length=3, doc="hand point from q5")
+    relin_rad: float = _p(0.005, "rad", "assumed (?)", 1e-5, 0.1,
+                          doc="joint travel after which the dynamics are linearized anew")
 
 
 @dataclass(frozen=True)

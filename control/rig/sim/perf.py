@@ -16,7 +16,8 @@ from control.rig.base import Command
 __all__ = ["bench_cases"]
 
 
-def _tick_case(rig_cls, n_chambers: int, tick_s: float = 0.001) -> Callable[[], None]:
+def _tick_case(rig_cls, n_chambers: int, tick_s: float = 0.001,
+               settle_s: float = 0.0) -> Callable[[], None]:
     clock = SimClock()
     rig = rig_cls(clock)
     rig.configure()
@@ -25,6 +26,8 @@ def _tick_case(rig_cls, n_chambers: int, tick_s: float = 0.001) -> Callable[[], 
     u = 5.0 + 2.0 * rng.standard_normal(n_chambers)
     rig.write(Command(0, np.clip(u, 0.0, 10.0)))
     rig.read()
+    if settle_s > 0:
+        rig.advance(settle_s)
 
     def tick() -> None:
         clock.sleep_until(clock.now() + tick_s)
@@ -33,13 +36,13 @@ def _tick_case(rig_cls, n_chambers: int, tick_s: float = 0.001) -> Callable[[], 
     return tick
 
 
-def _advance_case(rig_cls, n_chambers: int) -> Callable[[], None]:
+def _advance_case(rig_cls, n_chambers: int, settle_s: float = 0.0) -> Callable[[], None]:
     clock = SimClock()
     rig = rig_cls(clock)
     rig.configure()
     rig.activate()
     rig.write(Command(0, np.full(n_chambers, 6.0)))
-    rig.advance(0.001)
+    rig.advance(0.001 + settle_s)
 
     def plant_1ms() -> None:
         rig.advance(0.001)
@@ -51,7 +54,10 @@ def bench_cases() -> list[tuple[str, Callable[[], None]]]:
     """(name, zero-argument callable) pairs: one 1 ms tick of each simulated rig.
 
     ``*_tick`` is a whole ``read()`` after the clock moved 1 ms (plant plus sensors);
-    ``*_plant_1ms`` is the plant alone, 1 ms of plant time.
+    ``*_plant_1ms`` is the plant alone, 1 ms of plant time. The arm cases first let the
+    arm come to rest under fixed voltages (3 s), so they time the steady state; an arm
+    in fast motion also re-linearizes its dynamics (``sim.arm_relinearize``, about every
+    ``arm.relin_rad`` of joint travel).
     """
     from control.rig.sim.benches import CylinderBench, ValveBench
 
@@ -64,8 +70,11 @@ def bench_cases() -> list[tuple[str, Callable[[], None]]]:
         from control.rig.sim.rig import SimRig
     except ImportError:  # the arm needs control.laws.kinematics
         return cases
+    arm = SimRig(SimClock())
+    arm.configure()
     cases += [
-        ("sim.arm_tick", _tick_case(SimRig, 8)),
-        ("sim.arm_plant_1ms", _advance_case(SimRig, 8)),
+        ("sim.arm_tick", _tick_case(SimRig, 8, settle_s=3.0)),
+        ("sim.arm_plant_1ms", _advance_case(SimRig, 8, settle_s=3.0)),
+        ("sim.arm_relinearize", arm._linearize),
     ]
     return cases

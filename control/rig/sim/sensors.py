@@ -9,6 +9,7 @@ believes (``control.params.geometry``); the true sensors differ slightly from it
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from control.params import geometry as geo
@@ -52,9 +53,39 @@ class NoiseBank:
 
 def quantize_adc(v: np.ndarray, bits: int, range_v: float) -> np.ndarray:
     """Clip to 0..range_v and round to the ADC's steps (mid-tread), V."""
-    lsb = range_v / 2**bits
-    codes = np.clip(np.round(np.asarray(v) / lsb), 0, 2**bits - 1)
-    return codes * lsb
+    out = np.empty(np.shape(v))
+    _adc(np.ascontiguousarray(v, dtype=np.float64).reshape(-1), range_v / 2**bits,
+         float(2**bits - 1), out.reshape(-1))
+    return out
+
+
+@numba.njit(cache=True)
+def _adc(v, lsb, max_code, out):
+    """Round to the nearest ADC code (0..max_code) and back to volts, into ``out``."""
+    for i in range(v.shape[0]):
+        c = np.floor(v[i] / lsb + 0.5)
+        if c < 0.0:
+            c = 0.0
+        elif c > max_code:
+            c = max_code
+        out[i] = c * lsb
+
+
+@numba.njit(cache=True)
+def _pot_volts(q, v0, gain, noise_v, w, lsb, max_code, out):
+    for i in range(q.shape[0]):
+        out[i] = v0[i] + gain[i] * q[i] + noise_v * w[i]
+    _adc(out, lsb, max_code, out)
+
+
+@numba.njit(cache=True)
+def _accel_volts(a, n, a_pole, sigma, w, v0, alpha, bias, v_min, v_max, lsb, max_code, out):
+    b = np.sqrt(1.0 - a_pole * a_pole) * sigma
+    for i in range(a.shape[0]):
+        n[i] = a_pole * n[i] + b * w[i]
+        v = v0 + (a[i] + n[i]) / alpha[i] + bias[i]
+        out[i] = min(max(v, v_min), v_max)
+    _adc(out, lsb, max_code, out)
 
 
 class PotSensors:
@@ -71,8 +102,11 @@ class PotSensors:
 
     def sample(self, q_rad: np.ndarray) -> np.ndarray:
         """Potentiometer volts for joint angles ``q_rad``."""
-        v = self.v0_true + self.gain_true * q_rad + self.noise_v * self._bank.next()
-        return quantize_adc(v, self.cfg.adc_bits, self.cfg.adc_range_v)
+        out = np.empty(q_rad.shape[0])
+        bits = self.cfg.adc_bits
+        _pot_volts(q_rad, self.v0_true, self.gain_true, self.noise_v, self._bank.next(),
+                   self.cfg.adc_range_v / 2**bits, float(2**bits - 1), out)
+        return out
 
 
 class AccelSensors:
@@ -102,11 +136,12 @@ class AccelSensors:
 
     def sample(self, a_filtered_m_s2: np.ndarray) -> np.ndarray:
         """Accelerometer volts for band-limited specific forces along each channel."""
-        a = self.a_pole
-        self._n = a * self._n + np.sqrt(1.0 - a * a) * self.sigma_m_s2 * self._bank.next()
-        v = geo.ACCEL_V0 + (a_filtered_m_s2 + self._n) / self.alpha_true + self.bias_v
-        v = np.clip(v, self.v_min, self.v_max)
-        return quantize_adc(v, self.cfg.adc_bits, self.cfg.adc_range_v)
+        out = np.empty(a_filtered_m_s2.shape[0])
+        bits = self.cfg.adc_bits
+        _accel_volts(a_filtered_m_s2, self._n, self.a_pole, self.sigma_m_s2, self._bank.next(),
+                     geo.ACCEL_V0, self.alpha_true, self.bias_v, self.v_min, self.v_max,
+                     self.cfg.adc_range_v / 2**bits, float(2**bits - 1), out)
+        return out
 
 
 class PressureSensors:

@@ -42,7 +42,7 @@ def test_required_override_keys_apply():
         ({"rig": {"supply_kpa": "600"}}, "rig.supply_kpa"),
         ({"rig": {"supply_kpa": -1}}, "rig.supply_kpa"),
         ({"patient": {"arm_weight_n": -5}}, "patient.arm_weight_n"),
-        ({"arm": {"link_mass_kg": [1, 1, -1, 1]}}, "arm.link_mass_kg[2]"),
+        ({"arm": {"link_mass_kg": [1, 1, -1, 1, 1]}}, "arm.link_mass_kg[2]"),
         ({"arm": {"link_mass_kg": [1, 1, 1]}}, "arm.link_mass_kg"),
         ({"patient": {"impairment": "spasticity"}}, "patient.impairment"),
         ({"patient": {"attached": 1}}, "patient.attached"),
