@@ -16,7 +16,7 @@ is::
     6..11   w1, w2, w3, w4, w5, w5b    unit axis directions (eq. 32)
     12..15  qc1b .. qc4b               cylinder base points, m
     16..19  qc1r .. qc4r               cylinder rod points, m
-    20      hand                       hand offset from q5 in the hand body's frame, m
+    20      hand                       hand: q_arm - q5 at home (rides on the forearm), m
 """
 
 from __future__ import annotations
@@ -86,9 +86,9 @@ V_DEFAULT_M = 6.0 * IN_TO_M
 
 #: Hand offset from q5, inches, in the home frame: q_arm = q5 + hand (eq. 30). Appendix B
 #: leaves ``hand`` to the patient. Our choice puts the grip 12.55 in (31.9 cm, an adult
-#: elbow-to-grip length) straight above the elbow axis q4 at home, i.e. the elbow is bent
-#: 90 deg in the home pose: -1.55 in along y brings it back over q4, +15.925 in along z
-#: climbs 3.375 in from q5 up to q4's height and 12.55 in beyond. Why 90 deg: the
+#: elbow-to-grip length) above the elbow axis q4 at home, 4 in to its +x side; the
+#: elbow is bent 90 deg in the home pose: -1.55 in along y brings it back over q4,
+#: +15.925 in along z climbs 3.375 in from q5 up to q4's height and 12.55 in beyond. Why 90 deg: the
 #: printed cylinder-4 lever (qc4r) gives its peak moment arm at theta_4 = -0.41 and none
 #: at +1.45 and -1.75 rad, so with the elbow at 90 deg at home the cylinder covers human
 #: elbow flexion from about 0 to 170 deg with its best leverage near 67 deg, while a
@@ -172,7 +172,7 @@ class ArmGeometry:
     qc_r
         Cylinder rod points ``qc1r .. qc4r``, shape ``(4, 3)``, m.
     hand_m
-        Hand offset from q5 in the hand body's frame, shape ``(3,)``, m
+        Hand offset q_arm - q5 at home (fixed to the forearm bar), shape ``(3,)``, m
         (eq. 30: q_arm = q5 + hand at home).
     """
 
@@ -223,7 +223,7 @@ def arm_geometry(
     v_m
         Shoulder offset v, m (default 6 in).
     hand_m
-        Hand offset from q5 in the hand body's frame, m (default :data:`HAND_IN`).
+        Hand offset q_arm - q5 at home, m (default :data:`HAND_IN`).
 
     Returns
     -------
@@ -360,8 +360,9 @@ SIZING_HAND_LOAD_N = 40.0
 #: (>= 7 mm margin at both ends). Bores: cylinders 3 and 4 carry the sizing load
 #: (SIZING_*); the report shows at most about 300 kPa gauge for 3 (63 mm bore) and
 #: 220 kPa for 4 (40 mm) over the reachable grid. Cylinders 1 and 2 turn vertical axes
-#: and carry no weight; 32 mm bores give about 250 N at 350 kPa, some 20-40 N at the
-#: hand. Rods: ISO 15552 / ISO 6432 pairings (12, 16, 20 mm).
+#: and carry no weight; 32 mm bores give about 240 N at 350 kPa (rod side), some
+#: 70-120 N along x and y at the hand at Q_WORK. Rods: ISO 15552 / ISO 6432 pairings
+#: (12, 16, 20 mm).
 CYLINDERS: tuple[CylinderSpec, ...] = (
     CylinderSpec("cyl1 (axis 1)", bore_m=0.032, rod_m=0.012, stroke_m=0.100,
                  l_retracted_m=0.278),
