@@ -77,6 +77,8 @@ class Patient:
         self._osc_centre: np.ndarray | None = None
         self._push_f = np.zeros(4)
         self._push_until = -math.inf
+        #: Clock time at plant time zero, s (the rig sets it; see set_intent_target_callback).
+        self.clock_origin_fn: Callable[[], float] = lambda: 0.0
 
     # ------------------------------------------------------------------ masses
     @property
@@ -140,6 +142,18 @@ class Patient:
         x0 = None if x_start_m is None else np.asarray(x_start_m, dtype=float)[:3].copy()
         self._intent = (x0, np.asarray(x_target_m, dtype=float)[:3].copy(), float(t_now_s),
                         float(duration_s))
+
+    def set_intent_target_callback(self) -> Callable[[np.ndarray, float, float], None]:
+        """A callback ``(target (3,) or (4,), t_s, duration_s)`` for the reaching game.
+
+        ``t_s`` is clock time (the runtime's), converted here to plant time.
+        """
+
+        def on_target(target: np.ndarray, t_s: float, duration_s: float) -> None:
+            self.set_intent_target(np.asarray(target)[:3], t_s - self.clock_origin_fn(),
+                                   duration_s)
+
+        return on_target
 
     def set_oscillation(self, amplitude_m: float, frequency_hz: float) -> None:
         """Oscillate: amplitude (m) and frequency (Hz) of the hand's motion along x."""

@@ -131,6 +131,7 @@ class SimRig(SimRigBase):
         self.n_linearizations = 0
         # patient and sensors
         self.patient = Patient(pc, self.rng, self._orthosis_weight_task)
+        self.patient.clock_origin_fn = lambda: self._t0 if self._t0 is not None else 0.0
         self._pat = pv["pat"]
         self._pat_live = True
         self._tick_sub = max(1, round(cfg.integration.tick_s / self.dt_sub_s))
@@ -204,6 +205,10 @@ class SimRig(SimRigBase):
                        p_chamber_pa=p_meas[:8], p_supply_pa=float(p_meas[8]))
 
     # ------------------------------------------------------------------ sim extras
+    def patient_geometry(self) -> dict[str, float]:
+        """The patient's kinematic parameters for the controller (ua and v, m)."""
+        return {"upper_arm_length_m": self.geometry.ua_m, "shoulder_offset_m": self.geometry.v_m}
+
     def push(self, force_n: np.ndarray, duration_s: float) -> None:
         """Push the hand with ``force_n`` for ``duration_s`` s from now.
 

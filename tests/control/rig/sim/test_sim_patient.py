@@ -114,3 +114,16 @@ def test_push_lasts_its_duration_and_tremor_and_tone_apply():
     assert np.linalg.norm(out[0:3]) == pytest.approx(abs(2.0 * math.sin(2 * math.pi * 6.0)))
     with pytest.raises(ValueError):
         p.push(np.zeros(2), 1.0, 0.0)
+
+
+def test_intent_callback_converts_clock_time_to_plant_time():
+    p = patient(effort="reach")
+    p.clock_origin_fn = lambda: 100.0  # the rig was configured at clock time 100 s
+    cb = p.set_intent_target_callback()
+    target = CENTRE + np.array([0.1, 0.0, 0.0])
+    cb(np.r_[target, 0.3], 101.0, 1.0)  # task targets carry theta_z: ignored
+    out = np.zeros(Patient.force_params_size())
+    p.force_params(1.0, CENTRE, out)  # plant time 1 s: the intent starts
+    assert out[3:6] == pytest.approx(CENTRE)
+    p.force_params(2.0, CENTRE, out)
+    assert out[3:6] == pytest.approx(target)
