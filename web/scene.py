@@ -96,11 +96,11 @@ def quat_z_to(direction: np.ndarray) -> np.ndarray:
         return np.array([1.0, 0.0, 0.0, 0.0])
     d = d / n
     # Half-way quaternion: q = [1 + z . d, z x d] normalised, z = (0, 0, 1).
-    w = 1.0 + d[2]
-    if w < 1e-9:  # d = -z: turn half a revolution about x
+    q = np.array([1.0 + d[2], -d[1], d[0], 0.0])
+    m = float(np.linalg.norm(q))
+    if m < 1e-15:  # d = -z exactly: any half turn about a horizontal axis will do
         return np.array([0.0, 1.0, 0.0, 0.0])
-    q = np.array([w, -d[1], d[0], 0.0])
-    return q / np.linalg.norm(q)
+    return q / m
 
 
 def cylinder_pose(p_from: np.ndarray, p_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -264,7 +264,7 @@ def test_learned_force_field_closed_form() -> None:
         np.testing.assert_allclose(F[m], expected, rtol=1e-12)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
 def test_quat_turns_z_onto_direction(d: list[float]) -> None:
     v = np.array(d)
@@ -273,7 +273,8 @@ def test_quat_turns_z_onto_direction(d: list[float]) -> None:
         return
     q = quat_z_to(v)
     assert np.linalg.norm(q) == pytest.approx(1.0)
-    np.testing.assert_allclose(_rotate(q, np.array([0, 0, 1.0])), v / np.linalg.norm(v), atol=1e-9)
+    # Near -z, 1 + d_z loses the lateral part below ~1e-8 (float64): that bounds the error.
+    np.testing.assert_allclose(_rotate(q, np.array([0, 0, 1.0])), v / np.linalg.norm(v), atol=2e-8)
 
 
 def test_cylinder_pose_and_colours() -> None:

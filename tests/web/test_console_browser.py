@@ -174,7 +174,7 @@ def test_console_flow() -> None:
         row.get_by_role("link", name="Review").click()
         page.wait_for_url("**/sessions/1/review")
         expect(page.locator("#trials tbody tr")).to_have_count(6)
-        expect(page.locator("#summary")).to_contain_text("success rate")
+        expect(page.locator("#summary")).to_contain_text("Success rate0.667")
         expect(page.locator("#trial-no")).to_have_text("0")
         page.locator("#trials tbody tr").nth(3).get_by_role("button", name="Show").click()
         expect(page.locator("#trial-no")).to_have_text("3")

@@ -179,7 +179,7 @@ def test_console_against_the_service() -> None:
             trials = page.locator("#trials tbody tr")
             expect(trials.first).to_contain_text("yes")
             assert trials.count() >= 2
-            expect(page.locator("#summary")).to_contain_text("success rate")
+            expect(page.locator("#summary")).to_contain_text("Success rate")
             expect(page.locator("#trial-no")).to_have_text("0")
             with page.expect_download() as dl:
                 page.click("#csv")

@@ -3,6 +3,22 @@ import { drawPath, LineChart } from "./chart.js";
 import { el, fmt, fmtDate, initPage, pathId, say } from "./common.js";
 
 const sessionId = pathId("sessions");
+
+// Names a clinician reads, with units, for the session metrics the API returns.
+const METRIC_LABELS = {
+  success_rate: "Success rate",
+  mean_reaction_time_s: "Reaction time (s)",
+  mean_movement_time_s: "Movement time (s)",
+  mean_path_length_ratio: "Path length ratio",
+  mean_peak_speed_m_s: "Peak speed (m/s)",
+  mean_speed_metric: "Speed metric",
+  mean_n_speed_peaks: "Speed peaks",
+  mean_initial_direction_error_deg: "Initial direction error (°)",
+  mean_sparc: "SPARC",
+  mean_ldlj: "LDLJ",
+  mean_robot_force_n: "Robot force (N)",
+  mean_robot_work_share: "Robot work share",
+};
 const pageMsg = document.getElementById("page-msg");
 const speedChart = new LineChart(document.getElementById("speed"), {
   series: [{ label: "hand speed" }],
@@ -40,7 +56,9 @@ async function load() {
     ["Started", fmtDate(s.started_at)],
     ["Ended", fmtDate(s.ended_at)],
     ["Trials", (s.trials || []).length],
-    ...Object.entries(m).map(([k, v]) => [k.replaceAll("_", " "), typeof v === "number" ? fmt(v, 3) : String(v)]),
+    ...Object.entries(m)
+      .filter(([k]) => k !== "trials")
+      .map(([k, v]) => [METRIC_LABELS[k] || k.replaceAll("_", " "), typeof v === "number" ? fmt(v, 3) : v ?? "–"]),
   ];
   summary.replaceChildren(...cells.map(([k, v]) => el("div", {}, el("span", {}, k), el("strong", {}, v))));
   const csv = document.getElementById("csv");
