@@ -503,13 +503,13 @@ def task_forces(J_e, J_c, f):
 
 @numba.njit(cache=True)
 def joint_rates(J_e, xd):
-    """Joint rates from task rates, ``q_dot = J_e^-1 x_dot`` (rad/s)."""
+    """Appendix B velocity map (section 2.3): joint rates ``q_dot = J_e^-1 x_dot``, rad/s."""
     return solve(J_e, xd)
 
 
 @numba.njit(cache=True)
 def cylinder_rates(J_e, J_c, xd):
-    """Cylinder rates from task rates, ``l_dot = J_c J_e^-1 x_dot`` (m/s)."""
+    """Appendix B velocity map (section 2.3): cylinder rates ``l_dot = J_c J_e^-1 x_dot``, m/s."""
     return J_c @ solve(J_e, xd)
 
 
