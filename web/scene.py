@@ -10,7 +10,7 @@ control loop) 30-60 times a second and moves the scene nodes:
   the rod point, so extension and retraction show;
 - the forearm cuff and the hand grip;
 - the reaching game (``snapshot.game``): the target, the hand's cursor, the score, the
-  time left, and a colour change and a count when a target is reached;
+  time left, and when a target is reached a green sphere on it, a message and the count;
 - the impairment map as arrows at the RBF centres, the learned force ``Y(mu_n) a_hat``
   (eqs. 27-29) at each centre, refreshed when a new map arrives.
 
@@ -204,6 +204,8 @@ class ArmScene:
         self._last_tick: int | None = None
         self._reached_seen = 0
         self._reached_until = -1.0
+        self._reached_at: np.ndarray | None = None
+        self._shown_target: np.ndarray | None = None
         self._server: viser.ViserServer | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -290,9 +292,9 @@ class ArmScene:
         centre = np.asarray(geo.RBF_GRID_CENTRE_M, dtype=np.float64)
         self.server.initial_camera.position = (0.15, -0.75, 0.55)
         self.server.initial_camera.look_at = tuple(centre)
-        self.server.gui.configure_theme(
-            control_layout="collapsible", show_share_button=False, show_logo=False
-        )
+        # The patient looks at the scene, not at viser's controls: keep them folded away.
+        self.server.gui.configure_theme(show_share_button=False, show_logo=False)
+        self.server.gui.main_panel.minimize()
         h = self.handles
         h["grid_floor"] = scene.add_grid(
             "/floor", width=1.5, height=1.5, cell_size=0.1, position=(0.0, 0.3, -0.6)
@@ -326,6 +328,9 @@ class ArmScene:
         h["hand"] = scene.add_icosphere("/arm/hand", radius=0.025, color=_HAND_RGB)
         h["target"] = scene.add_icosphere(
             "/game/target", radius=_TARGET_RADIUS_M, color=_TARGET_RGB, visible=False
+        )
+        h["reached"] = scene.add_icosphere(
+            "/game/reached", radius=_TARGET_RADIUS_M * 1.15, color=_REACHED_RGB, visible=False
         )
         h["cursor"] = scene.add_icosphere(
             "/game/cursor", radius=_CURSOR_RADIUS_M, color=_CURSOR_RGB, visible=False
@@ -440,25 +445,37 @@ class ArmScene:
         h["score"].visible = showing
         if not game:
             h["target"].visible = False
+            h["reached"].visible = False
             h["feedback"].visible = False
+            self._shown_target = None
             return
         h["cursor"].position = np.asarray(snap.x_hat, dtype=np.float64)[:3]
         raw = game.get("reached")
         reached = int(raw or 0)
+        target = game.get("target_m")
+        target = None if target is None else np.asarray(target, dtype=np.float64).reshape(3)
         if reached > self._reached_seen:
+            # The runtime may already show the next target in the same snapshot: mark
+            # the one just reached (the target drawn last frame) with a green sphere.
+            where = self._shown_target if self._shown_target is not None else target
+            if where is not None:
+                h["reached"].position = where
+                self._reached_at = where
             self._reached_until = t_s + _REACHED_FLASH_S
         self._reached_seen = reached
         # A count of reached targets flashes on each increase; a plain flag (if a task
         # reports one) flashes while it is set.
         flashing = t_s < self._reached_until or raw is True
-        target = game.get("target_m")
-        if target is not None:
-            h["target"].position = np.asarray(target, dtype=np.float64).reshape(3)
-            h["target"].visible = True
-        else:
-            h["target"].visible = flashing
-        h["target"].color = _REACHED_RGB if flashing else _TARGET_RGB
+        h["reached"].visible = flashing and self._reached_at is not None
         h["feedback"].visible = flashing
+        if target is not None:
+            h["target"].position = target
+            h["target"].visible = True
+            same = self._reached_at is not None and np.allclose(target, self._reached_at)
+            h["target"].color = _REACHED_RGB if flashing and same else _TARGET_RGB
+        else:
+            h["target"].visible = False
+        self._shown_target = target
         shown = int(game.get("shown") or 0)
         left = game.get("time_left_s")
         left_txt = f" · {float(left):.0f} s left" if left is not None else ""

@@ -204,16 +204,29 @@ def test_targets_appear_and_are_marked_reached(scene_and_runtime) -> None:
     assert h["target"].color[1] > h["target"].color[0]  # green dominates
     assert h["feedback"].visible
     assert "Score 10" in h["score"].text and "reached 1 of 1" in h["score"].text
+    assert h["reached"].visible
+    np.testing.assert_allclose(h["reached"].position, target)
     # The next target: after the flash, orange again at the new place.
     rt.t_s = 13.0
     nxt = [-0.1, 0.5, -0.2]
     rt.game = {"target_m": nxt, "score": 10, "reached": 1, "shown": 2, "time_left_s": 47}
     scene.update_once()
     assert tuple(h["target"].color) == orange and not h["feedback"].visible
+    assert not h["reached"].visible
     np.testing.assert_allclose(h["target"].position, nxt)
+    # Reached and replaced in one snapshot (as a running game reports it): the green
+    # mark stays where the reached target was, the new one is orange.
+    rt.t_s = 14.0
+    third = [0.0, 0.55, -0.1]
+    rt.game = {"target_m": third, "score": 20, "reached": 2, "shown": 3, "time_left_s": 46}
+    scene.update_once()
+    assert h["reached"].visible and h["feedback"].visible
+    np.testing.assert_allclose(h["reached"].position, nxt)
+    np.testing.assert_allclose(h["target"].position, third)
+    assert tuple(h["target"].color) == orange
     rt.game = None
     scene.update_once()
-    assert not h["target"].visible
+    assert not h["target"].visible and not h["reached"].visible
 
 
 def test_impairment_map_from_learned_weights(scene_and_runtime) -> None:
