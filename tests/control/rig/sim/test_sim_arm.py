@@ -244,3 +244,18 @@ def test_static_support_wrench_holds_a_vented_arm():
         drift[hold] = np.linalg.norm(rig.true_state()["x"][:3] - x0[:3])
     assert drift[False] > 0.01
     assert drift[True] < 0.1 * drift[False]
+
+
+def test_accelerometer_baseline_gives_angular_acceleration_about_z():
+    """(a_0 - a_3) / ACCEL_BASELINE_M along the hand's own x axis is theta_z's
+    acceleration, as docs/architecture.md has the controller compute it."""
+    _clock, rig = make()
+    q = np.array(free_pose())
+    J = np.zeros((3, 3, 4))
+    R = np.zeros((3, 3))
+    mech.dynamics_terms(q, rig._g, rig._body_m, rig._body_c, rig._body_I, 0.0,
+                        geo.ACCEL_BASELINE_M, G, np.zeros((4, 4)), np.zeros(4), J, R)
+    e_x = R[:, 0]
+    lhs = e_x @ (J[0] - J[2]) / geo.ACCEL_BASELINE_M  # per unit q_ddot, no q_dot
+    _, J_e, _, _ = arm_kinematics(q, rig._g)
+    assert lhs == pytest.approx(J_e[3], abs=1e-9)
