@@ -20,6 +20,7 @@ __all__ = [
     "force_tracking",
     "lag_and_noise",
     "map_agreement",
+    "map_agreement_vertical",
     "rms",
     "sine_fit",
     "window",
@@ -71,53 +72,64 @@ def control_effort_v_s(u_v: np.ndarray, dt_s: float) -> float:
     return float(np.mean(np.abs(np.diff(u, axis=0))) / dt_s)
 
 
-def _shift_error(y: np.ndarray, ref: np.ndarray, k: int) -> float:
-    """Mean squared difference between ``y[t]`` and ``ref[t - k]`` over their overlap."""
-    n = y.shape[0]
-    d = y[k:] - ref[: n - k] if k >= 0 else y[: n + k] - ref[-k:]
-    return float(np.mean(d * d))
-
-
 def delay_s(y: np.ndarray, ref: np.ndarray, dt_s: float, max_delay_s: float = 0.1) -> float:
     """The delay of ``y`` behind ``ref``, s: the shift that best aligns them.
 
-    Minimizes the mean squared difference ``y(t) - ref(t - d)`` over whole-sample
-    shifts in ``[-max_delay_s, max_delay_s]`` (the same overlap length for every
-    shift), then refines ``d`` to a fraction of a sample with a parabola through the
-    minimum and its two neighbours. A positive result means ``y`` lags ``ref``.
+    Maximizes the correlation coefficient of ``y(t)`` and ``ref(t - d)`` over
+    whole-sample shifts in ``[-max_delay_s, max_delay_s]`` (the same samples of ``y``
+    for every shift), then refines ``d`` to a fraction of a sample with a parabola
+    through the peak and its two neighbours. The correlation ignores an offset and a
+    scale error between the two, so sensor calibration does not bias the lag. A
+    positive result means ``y`` lags ``ref``.
     """
     y = np.asarray(y, dtype=float)
     ref = np.asarray(ref, dtype=float)
-    kmax = max(1, min(round(max_delay_s / dt_s), y.shape[0] // 4))
-    # trim both ends by kmax so every shift is compared on the same samples
-    core = slice(kmax, y.shape[0] - kmax)
+    n = y.shape[0]
+    kmax = max(1, min(round(max_delay_s / dt_s), n // 4))
+    yc = y[kmax : n - kmax]
+    yc = yc - yc.mean()
+    ny = float(np.sqrt(yc @ yc))
     ks = np.arange(-kmax, kmax + 1)
-    errs = np.empty(ks.shape[0])
-    yc = y[core]
+    score = np.empty(ks.shape[0])
     for i, k in enumerate(ks):
-        errs[i] = float(np.mean((yc - ref[kmax - k : y.shape[0] - kmax - k]) ** 2))
-    i = int(np.argmin(errs))
+        r = ref[kmax - k : n - kmax - k]
+        r = r - r.mean()
+        den = ny * float(np.sqrt(r @ r))
+        score[i] = float(yc @ r) / den if den > 0 else 0.0
+    i = int(np.argmax(score))
     frac = 0.0
     if 0 < i < ks.shape[0] - 1:
-        e0, e1, e2 = errs[i - 1], errs[i], errs[i + 1]
-        den = e0 - 2.0 * e1 + e2
-        if den > 0:
-            frac = 0.5 * (e0 - e2) / den
+        s0, s1, s2 = score[i - 1], score[i], score[i + 1]
+        den = s0 - 2.0 * s1 + s2
+        if den < 0:
+            frac = 0.5 * (s0 - s2) / den
     return float((ks[i] + frac) * dt_s)
 
 
 def lag_and_noise(y: np.ndarray, truth: np.ndarray, dt_s: float,
-                  max_delay_s: float = 0.1) -> tuple[float, float]:
-    """Lag (s) of an estimate behind the truth and its noise (RMS after the lag).
+                  max_delay_s: float = 0.1, slow_s: float = 0.1) -> tuple[float, float]:
+    """Lag (s) of an estimate behind the truth and its noise.
 
-    The noise is the RMS of ``y(t) - truth(t - lag)`` with the lag rounded to a whole
-    sample: what remains once the estimate's delay is accounted for. A delayed,
-    noiseless copy has noise 0; white noise of standard deviation sigma added to it
-    gives sigma.
+    The residual is ``y(t) - truth(t - lag)`` with the lag rounded to a whole sample.
+    Its slow part, the centred moving average over ``slow_s`` (calibration offsets and
+    scale errors of the sensors, which move with the motion itself), is taken out; the
+    noise is the RMS of what is left. A delayed, noiseless copy, offset or not, has
+    noise 0; white noise of standard deviation sigma added to it gives about sigma
+    (``sigma sqrt(1 - dt/slow_s)``).
     """
+    y = np.asarray(y, dtype=float)
+    truth = np.asarray(truth, dtype=float)
     d = delay_s(y, truth, dt_s, max_delay_s)
     k = round(d / dt_s)
-    return d, math.sqrt(_shift_error(np.asarray(y, float), np.asarray(truth, float), k))
+    n = y.shape[0]
+    r = y[k:] - truth[: n - k] if k >= 0 else y[: n + k] - truth[-k:]
+    w = max(1, round(slow_s / dt_s))
+    if r.shape[0] <= 2 * w:
+        return d, rms(r - r.mean())
+    slow = np.convolve(r, np.ones(w) / w, mode="valid")  # centred where it is complete
+    h = (w - 1) // 2
+    fast = r[h : h + slow.shape[0]] - slow
+    return d, rms(fast)
 
 
 def sine_fit(t_s: np.ndarray, y: np.ndarray, frequency_hz: float) -> tuple[complex, float]:
@@ -208,6 +220,25 @@ def map_agreement(learned_n: np.ndarray, true_n: np.ndarray) -> tuple[float, flo
         corr = float(np.corrcoef(a, b)[0, 1])
     # the RMS is of the error vector's length at each point
     return corr, rms(a.reshape(-1, 3) - b.reshape(-1, 3))
+
+
+def map_agreement_vertical(learned_n: np.ndarray,
+                           true_n: np.ndarray) -> tuple[float, float, float]:
+    """Correlation, RMS difference after a constant offset (N), and that offset (N).
+
+    For one force component at a set of points: ``offset = mean(learned - true)``;
+    the RMS is of ``learned - true - offset``. Used where the learned map also holds a
+    nearly constant load besides the quantity compared (the orthosis's own weight).
+    """
+    a = np.asarray(learned_n, dtype=float).ravel()
+    b = np.asarray(true_n, dtype=float).ravel()
+    if a.size < 2 or np.std(a) == 0 or np.std(b) == 0:
+        corr = float("nan")
+    else:
+        corr = float(np.corrcoef(a, b)[0, 1])
+    d = a - b
+    offset = float(np.mean(d)) if d.size else float("nan")
+    return corr, rms(d - offset), offset
 
 
 def effective_stiffness(push_n: float, displacement_m: float) -> float:

@@ -95,6 +95,17 @@ def _base(name: str) -> Scenario:
     return load_scenario(scenarios_dir() / f"{name}.toml")
 
 
+def _trips(m: dict[str, Any]) -> str:
+    """", 1 trip (hand_speed at 41.2 s)" or "" when the supervisor never tripped."""
+    n = int(m.get("supervisor_trips", 0))
+    if not n:
+        return ""
+    rules = ", ".join(str(r) for r in m.get("trip_rules", []))
+    at = m.get("first_trip_s")
+    when = f" at {at:.1f} s" if isinstance(at, float) else ""
+    return f"; {n} trip{'s' if n > 1 else ''} ({rules}{when})"
+
+
 def _fmt_mm(v: float) -> str:
     return f"{v * 1e3:.2f} mm"
 
@@ -332,7 +343,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
             claims.append(Claim(f"Fig. 14, {f:g} Hz", "last-2-s RMS error at most a third of "
                                 "the first-10-s error",
                                 f"last {_fmt_mm(last)}, first {_fmt_mm(first)} "
-                                f"(ratio {last / first:.2f}); trips {m['supervisor_trips']}",
+                                f"(ratio {last / first:.2f}){_trips(m)}",
                                 bool(last <= first / 3 and m["supervisor_trips"] == 0)))
             if f == 2.0:
                 claims.append(Claim("Fig. 14, 2 Hz", "last-2-s RMS error at most 5 mm",
@@ -353,8 +364,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
             claims.append(Claim(f"Fig. 15, {label}", "last-20-s RMS error at most 1 cm and "
                                 "well below (at most half) the first-20-s error",
                                 f"last {_fmt_mm(last)}, first {_fmt_mm(first)}, max last "
-                                f"{_fmt_mm(m['max_error_last_m'])}",
-                                bool(last <= 0.01 and last <= 0.5 * first)))
+                                f"{_fmt_mm(m['max_error_last_m'])}{_trips(m)}",
+                                bool(last <= 0.01 and last <= 0.5 * first
+                                     and m["supervisor_trips"] == 0)))
         figs["fig15"] = str(fg.fig15(runs, labels, out_dir / "fig15.png", LEAD_IN_S))
         for r in runs:
             r.series = {}
@@ -403,8 +415,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
                             "equal to the arm's weight (40 N) displaces about 37 cm "
                             "(compared within +/-50 %)",
                             f"{m['displacement_m'] * 100:.1f} cm for {m['push_n']:.0f} N, "
-                            f"{k:.0f} N/m; trips {m['supervisor_trips']}",
-                            bool(109 / 1.5 <= k <= 109 * 1.5)))
+                            f"{k:.0f} N/m{_trips(m)}",
+                            bool(109 / 1.5 <= k <= 109 * 1.5 and m["supervisor_trips"] == 0)))
 
     # ---------------------------------------------------------------- impairment map
     def exp_reach() -> None:
@@ -413,8 +425,10 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
         claims.append(Claim("Impairment map", f"after 5 min of reaching (gravity weakness) "
                             f"map_correlation >= 0.8 (ran {p.reach_s:g} s)",
                             f"correlation {m['map_correlation']:.2f}, RMSE "
-                            f"{m['map_rmse_n']:.1f} N over {m['map_centres']} centres; "
-                            f"{m['targets_reached']}/{m['targets_shown']} targets",
+                            f"{m['map_rmse_n']:.1f} N (after an offset of "
+                            f"{m['map_offset_n']:.1f} N) over {m['map_centres']} centres, "
+                            f"deficit range {m['deficit_range_n']:.1f} N; "
+                            f"{m['targets_reached']}/{m['targets_shown']} targets{_trips(m)}",
                             bool(m["map_correlation"] >= 0.8)))
 
     def exp_zero_force() -> None:
@@ -515,8 +529,7 @@ HARSH_LEVELS: dict[str, tuple[str, tuple[float, ...]]] = {
 def _harsh_ok(m: dict[str, Any]) -> tuple[bool, str]:
     first, last = m["rms_error_first_m"], m["rms_error_last_m"]
     ok = m["supervisor_trips"] == 0 and last <= 0.005 and last <= first / 3
-    why = (f"last-2-s {last * 1e3:.1f} mm, first-10-s {first * 1e3:.1f} mm, "
-           f"trips {m['supervisor_trips']}")
+    why = f"last-2-s {last * 1e3:.1f} mm, first-10-s {first * 1e3:.1f} mm{_trips(m)}"
     return ok, why
 
 

@@ -237,6 +237,8 @@ def _common_metrics(series, events, total_s, wall, rig) -> dict[str, Any]:
         "mean_chamber_pressure_kpa": float(np.mean(series["p"][:, :nch]) - P_ATM_PA) / 1e3,
         "supervisor_trips": sum(1 for e in events if e["kind"] == "trip"),
         "trip_rules": [e["data"].get("rule") for e in events if e["kind"] == "trip"],
+        "first_trip_s": next((float(e["t_s"] - series["t_s"][0]) for e in events
+                              if e["kind"] == "trip"), None),
         "simulated_s": float(total_s),
     }
 
@@ -351,6 +353,7 @@ def _reach_metrics(series, events, runtime, rig) -> dict[str, Any]:
     from control.laws import position
 
     reached = [e for e in events if e["kind"] == "target_reached"]
+    # (runtime gives a_hat; rig gives the patient's true deficit)
     shown = [e for e in events if e["kind"] == "target_shown"]
     centres = position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
                                    geo.RBF_GRID_SHAPE)
@@ -361,15 +364,13 @@ def _reach_metrics(series, events, runtime, rig) -> dict[str, Any]:
     a_hat = np.asarray(runtime.state.a_hat, dtype=float)
     learned = np.array([position.model_force(position.rbf_vector(c, centres, geo.RBF_SIGMA_M),
                                              a_hat) for c in inside]).reshape(-1, 3)
-    pat = rig.patient
-    deficit = np.array([pat.impairment_force(c) for c in inside]).reshape(-1, 3)
-    support = np.array([pat.static_support_force(c) for c in inside]).reshape(-1, 3)
-    unsupported = np.array([pat.unsupported_weight_force(c) for c in inside]).reshape(-1, 3)
-    # a_hat learns everything the robot must hold up, the orthosis's own weight too;
-    # take that (known from the plant's truth) off to compare with the deficit alone
-    learned_deficit = learned - (support - unsupported)
-    corr, rmse = mt.map_agreement(learned_deficit, deficit)
-    corr_total, rmse_total = mt.map_agreement(learned, support)
+    deficit = np.array([rig.patient.impairment_force(c) for c in inside]).reshape(-1, 3)
+    # The deficit is vertical; a_hat also learns the orthosis's own weight (and the arm
+    # weight the patient does not hold), which varies little over the visited region.
+    # Compare the vertical component with that taken out as a constant offset.
+    # (The plant's static_support_force would give the orthosis part exactly, but its
+    # least-squares inverse statics return ~1e9 N at near-singular centres.)
+    corr, rmse, offset = mt.map_agreement_vertical(learned[:, 2], deficit[:, 2])
     times = [e["data"]["elapsed_s"] for e in reached]
     return {
         "targets_reached": len(reached),
@@ -377,8 +378,7 @@ def _reach_metrics(series, events, runtime, rig) -> dict[str, Any]:
         "mean_movement_time_s": float(np.mean(times)) if times else float("nan"),
         "map_correlation": corr,
         "map_rmse_n": rmse,
-        "map_correlation_total": corr_total,
-        "map_rmse_total_n": rmse_total,
+        "map_offset_n": offset,
         "map_centres": len(inside),
         "deficit_range_n": float(np.ptp(deficit[:, 2])) if len(inside) else float("nan"),
         "mean_robot_force_n": float(np.mean(np.linalg.norm(series["F_des"][:, :3], axis=1))),

@@ -114,3 +114,25 @@ def test_effective_stiffness_matches_the_paper_arithmetic():
     # 40 N over 109 N/m is about 37 cm (paper, section 2)
     assert m.effective_stiffness(40.0, 40.0 / 109.0) == pytest.approx(109.0)
     assert 40.0 / 109.0 == pytest.approx(0.37, abs=0.005)
+
+
+def test_calibration_errors_are_not_noise():
+    # a 1 % scale error and a 2 mm offset move with the motion: slow, not noise
+    t = _t(6.0)
+    truth = 0.05 * np.sin(2 * math.pi * 1.0 * t)
+    y = 1.01 * 0.05 * np.sin(2 * math.pi * 1.0 * (t - 0.004)) + 0.002
+    lag, noise = m.lag_and_noise(y, truth, DT)
+    assert lag == pytest.approx(0.004, abs=3e-4)
+    assert noise < 2e-5  # against 2 mm of offset and 0.5 mm of scale error
+
+
+def test_vertical_map_agreement_takes_out_a_constant_load():
+    rng = np.random.default_rng(1)
+    deficit = rng.uniform(0, 20, 40)
+    learned = deficit + 25.0  # the orthosis's weight on top
+    corr, err, offset = m.map_agreement_vertical(learned, deficit)
+    assert corr == pytest.approx(1.0)
+    assert err == pytest.approx(0.0, abs=1e-9)
+    assert offset == pytest.approx(25.0)
+    corr, err, _ = m.map_agreement_vertical(learned + np.tile([3.0, -3.0], 20), deficit)
+    assert err == pytest.approx(3.0)
