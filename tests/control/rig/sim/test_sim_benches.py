@@ -219,3 +219,22 @@ def test_air_used_counts_supply_flow():
     m_in_g = (s["pressures_pa"][0] - P_ATM_PA) * V / (287.05 * 293.15) * 1e3
     assert s["air_used_g"] >= 0.9 * m_in_g / 1.4  # adiabatic filling: k_fill = 1.4
     assert s["air_used_g"] < 1.5 * m_in_g
+
+
+def test_set_leak_scale_and_wear_grow_the_leakage():
+    cfg = SimConfig.from_overrides({"bench": {"V_valve_bench_m3": 1e-2}})
+    rig, s = _valve_bench_at(3e5, 5.0, cfg)
+    base = s["exhaust_flow_kg_s"]
+    rig.set_leak_scale(2.0)
+    rig.set_pressures(np.array([3e5]))
+    rig.advance(0.0002)
+    assert rig.true_state()["exhaust_flow_kg_s"] == pytest.approx(2.0 * base, rel=2e-3)
+    with pytest.raises(ValueError):
+        rig.set_leak_scale(-1.0)
+    worn = SimConfig.from_overrides({"bench": {"V_valve_bench_m3": 1e-2},
+                                     "valve": {"wear_per_hour": 100.0}})
+    rig_w, _ = _valve_bench_at(3e5, 5.0, worn)
+    rig_w.advance(36.0)  # 1 % of an hour at 100 / h: leakage doubles
+    rig_w.set_pressures(np.array([3e5]))
+    rig_w.advance(0.0002)
+    assert rig_w.true_state()["exhaust_flow_kg_s"] == pytest.approx(2.0 * base, rel=5e-3)
