@@ -83,8 +83,8 @@ class Plan:
 def plan(quick: bool) -> Plan:
     """The full plan (the paper's durations) or the quick one (about a minute)."""
     if quick:
-        return Plan(True, 4.0, 10.0, 2.0, (1.0, 2.0, 4.0), (1.0, 4.0, 20.0, 40.0), 20.0,
-                    (0.5, 1.0, 2.0), 40.0, 8.0, 60.0, 5.0, False, 0.0)
+        return Plan(True, 4.0, 8.0, 2.0, (1.0, 2.0, 4.0), (1.0, 4.0, 20.0, 40.0), 15.0,
+                    (0.5, 1.0, 2.0), 40.0, 8.0, 30.0, 5.0, False, 0.0)
     return Plan(False, 10.0, 20.0, 4.0, (1.0, 2.0, 4.0), (1.0, 2.0, 4.0, 10.0, 20.0, 40.0),
                 90.0, (0.5, 1.0, 2.0), 90.0, 20.0, 300.0, 10.0, True, 30.0)
 
