@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "db": ("server.cli_db", "database migrations (upgrade, downgrade, current)"),
     "user": ("server.cli_user", "create users (reads the password from standard input)"),
     "characterize": ("control.rig.characterize", "measure and fit a servovalve flow map"),
+    "calibrate": ("control.calibrate", "learn the device's own weight map (no patient)"),
     "simulate": ("control.experiments.cli_simulate", "run one scenario on the simulated rig"),
     "reproduce": ("control.experiments.cli_reproduce", "reproduce the paper's section 4"),
     "bench": ("control.bench", "benchmarks: laws, controller step, plant, loop, API"),

@@ -59,7 +59,9 @@ def build_sim_runtime(
     patient = None
     on_target = None
     if kind == "arm":
-        patient = rig.patient_geometry()
+        cfg = rig.config.patient
+        patient = {**rig.patient_geometry(),
+                   "arm_weight_n": cfg.arm_weight_n if cfg.attached else 0.0}
         on_target = rig.patient.set_intent_target_callback()
     runtime = build_runtime(rig, clock, controller, patient, rate_hz, on_target, **runtime_kw)
     return runtime, rig

@@ -15,9 +15,11 @@ per-call overhead on 4-element arrays would exceed the whole budget of a 1 kHz t
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -148,6 +150,8 @@ class ControllerParams:
     bw_a: np.ndarray = dataclasses.field(repr=False)
     k_vec: np.ndarray = dataclasses.field(repr=False)
     map_packed: np.ndarray = dataclasses.field(repr=False)
+    #: Weights a cold start begins from (see :func:`prior_weights`), (360,).
+    a_hat_prior: np.ndarray = dataclasses.field(repr=False, default=None)
     P: np.ndarray = dataclasses.field(repr=False, default=None)  # everything, packed
 
     def __post_init__(self) -> None:
@@ -163,7 +167,8 @@ class ControllerParams:
         spool = 2.0 * phys.SPOOL_DAMPING / (2.0 * math.pi * phys.SPOOL_NATURAL_HZ)
         return geo.TUBE_LENGTH_M / phys.SPEED_OF_SOUND_M_S + spool
 
-    OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains")
+    OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains",
+               "prior")
 
     @classmethod
     def build(
@@ -202,7 +207,14 @@ class ControllerParams:
         from control.rig.characterize import load_valve_map
 
         vmap = load_valve_map(o.get("valve_map", "characterized"))
+        prior = o.get("prior", "device+arm")
+        if prior not in ("device+arm", "device", "none"):
+            raise ValueError(f"prior must be 'device+arm', 'device' or 'none', not {prior!r}")
+        arm_weight_n = float(p.get("arm_weight_n", 0.0)) if prior == "device+arm" else 0.0
+        if not 0.0 <= arm_weight_n <= 300.0:
+            raise ValueError(f"arm_weight_n must be within 0-300 N, not {arm_weight_n}")
         return cls._derive(
+            a_hat_prior=prior_weights(kind, prior != "none", arm_weight_n),
             kind=kind,
             gains=gains,
             estimator=est,
@@ -308,6 +320,7 @@ def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> Contr
     if est not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {est!r}")
     return ControllerParams._derive(
+        a_hat_prior=params.a_hat_prior,
         kind=params.kind,
         gains=gains,
         estimator=est,
@@ -321,12 +334,54 @@ def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> Contr
     )
 
 
+#: The device calibration: weights learned on a rig with no patient attached (the
+#: orthosis carrying its own weight), made by ``pneuwrex calibrate``.
+DEVICE_MAP_PATH = Path(__file__).resolve().parent / "data" / "device_map_sim.json"
+
+
+def prior_weights(kind: str, device: bool, arm_weight_n: float) -> np.ndarray:
+    """Eq. (5)'s starting point for a patient with no map of their own yet.
+
+    Not in the paper, which starts from zero: with the paper's compliance (109 N/m) a
+    cold start lets a relaxed 40 N arm plus the orthosis's own weight sag some 60 cm,
+    out of the RBF grid where the model cannot learn. A new patient therefore starts
+    from the device's own calibration (its weight, learned once without a patient) plus
+    the patient's relaxed arm weight as a uniform upward force: the most support the
+    patient can need, which adaptation then reduces where they help. A patient's own
+    map from an earlier session replaces all of it (``import_learned``).
+    """
+    a = np.zeros(N_A)
+    if kind != "arm":
+        return a
+    if device and DEVICE_MAP_PATH.exists():
+        data = json.loads(DEVICE_MAP_PATH.read_text())
+        check_learned(data)
+        a += np.asarray(data["a_hat"], dtype=float)
+    if arm_weight_n > 0.0:
+        centres = position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
+                                       geo.RBF_GRID_SHAPE)
+        g_sum = float(position.rbf_vector(np.asarray(geo.RBF_GRID_CENTRE_M, dtype=float),
+                                          centres, geo.RBF_SIGMA_M).sum())
+        a[2 * N_RBF : 3 * N_RBF] += arm_weight_n / g_sum  # z block: support upwards
+    return a
+
+
 def default_limits(params: ControllerParams) -> SafetyLimits:
-    """Safety limits with the workspace box of the RBF grid plus 10 cm on every side."""
-    half = 0.5 * np.array(geo.RBF_GRID_SHAPE, dtype=float) * geo.RBF_SPACING_M
-    margin = 0.10
-    c = np.asarray(geo.RBF_GRID_CENTRE_M, dtype=float)
-    return SafetyLimits(workspace_min_m=c - half - margin, workspace_max_m=c + half + margin)
+    """Safety limits whose workspace box is the arm's reach within its joint limits.
+
+    The box (plus 5 cm) catches an estimate that runs away or a hand that leaves the
+    mechanism's range; it must not trip on the postures a session really starts from,
+    such as the arm resting low with the chambers vented.
+    """
+    if params.kind != "arm":
+        return SafetyLimits()
+    axes = [np.linspace(a, b, 7) for a, b in zip(geo.JOINT_MIN_RAD, geo.JOINT_MAX_RAD,
+                                                  strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
+    pts = np.array([kinematics.forward_kinematics(q, params.g_packed)[:3] for q in grid])
+    margin = 0.05
+    return SafetyLimits(workspace_min_m=pts.min(axis=0) - margin,
+                        workspace_max_m=pts.max(axis=0) + margin)
 
 
 # ---------------------------------------------------------------------------- the kernel
@@ -520,8 +575,11 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
 
 # ---------------------------------------------------------------------------- Python API
 def initial_state(params: ControllerParams, reading: Reading | None = None) -> ControllerState:
-    """A fresh state at rest where the first reading says the arm is."""
+    """A fresh state at rest where the first reading says the arm is, from the prior."""
     S = np.zeros(STATE_SIZE)
+    a, b = _OFF["a_hat"]
+    bound = np.repeat(params.gains.a_max_n, N_RBF)
+    S[a:b] = np.clip(params.a_hat_prior, -bound, bound)
     if reading is not None and params.kind == "arm":
         q = (np.asarray(reading.pot_v) - geo.POT_V0) / geo.POT_V_PER_RAD
         x_m = kinematics.forward_kinematics(q, params.g_packed)
@@ -618,8 +676,8 @@ def import_learned(
     check_learned(data)
     S = (state.vec if state is not None else np.zeros(STATE_SIZE)).copy()
     a, b = _OFF["a_hat"]
-    S[a:b] = np.clip(np.asarray(data["a_hat"], dtype=float), -params.gains.a_max_n[0],
-                     params.gains.a_max_n[0])
+    bound = np.repeat(params.gains.a_max_n, N_RBF)
+    S[a:b] = np.clip(np.asarray(data["a_hat"], dtype=float), -bound, bound)
     a, b = _OFF["leak_hat"]
     S[a:b] = np.asarray(data["leak_hat_kg_s"], dtype=float)
     a, _ = _OFF["r_hat"]

@@ -52,7 +52,12 @@ class SafetyLimits:
 
     workspace_min_m: np.ndarray = field(default_factory=lambda: np.array([-1.0, -1.0, -1.0]))
     workspace_max_m: np.ndarray = field(default_factory=lambda: np.array([1.0, 1.0, 1.0]))
-    max_hand_speed_m_s: float = 1.0
+    #: Hand speed limit, m/s. Training reaches stay under 0.5 m/s, but the compliance the
+    #: paper designs for (109 N/m: a sudden 40 N load moves the hand 37 cm) lets a
+    #: relaxing patient's arm sag at 1-1.5 m/s (about F / sqrt(K m) with some damping),
+    #: which must not trip: venting would then drop the arm for good. 2 m/s catches a
+    #: runaway without tripping on the designed compliance.
+    max_hand_speed_m_s: float = 2.0
     max_task_force_n: float = 200.0
     max_cylinder_force_n: float = 1200.0
     #: Chamber pressure limit, Pa absolute (650 kPa gauge: below the 690 kPa supply).

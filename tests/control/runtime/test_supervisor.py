@@ -72,7 +72,7 @@ def test_stuck_potentiometers_trip_while_a_moving_signal_does_not():
     "kw, rule",
     [
         (dict(x_hat=np.array([2.0, 0, 0, 0])), Rule.WORKSPACE),
-        (dict(xd_hat=np.array([0.0, 1.5, 0, 0])), Rule.HAND_SPEED),
+        (dict(xd_hat=np.array([0.0, 2.5, 0, 0])), Rule.HAND_SPEED),
         (dict(F_des=np.array([0.0, 0, 250.0, 0])), Rule.TASK_FORCE),
         (dict(f_des=np.array([0.0, 1500.0, 0, 0])), Rule.CYLINDER_FORCE),
         (dict(dF_des=np.array([5000.0, 0, 0, 0])), Rule.ASSIST_RATE),
