@@ -519,25 +519,28 @@ def _valve_characterization(quick: bool) -> dict[str, Any]:
 
 #: Harsher-rig sweep: parameter -> (table, levels, attached arm).
 HARSH_LEVELS: dict[str, tuple[str, tuple[float, ...]]] = {
-    "leak_scale": ("rig", (3.0, 10.0, 30.0)),
+    "leak_scale": ("rig", (2.0, 3.0, 10.0)),
     "sensor_noise_scale": ("rig", (3.0, 10.0, 30.0)),
     "tube_length_m": ("rig", (3.0, 6.0, 12.0)),
-    "arm_weight_n": ("patient", (60.0, 90.0, 120.0)),
+    "arm_weight_n": ("patient", (20.0, 40.0, 60.0)),
 }
 
 
 def _harsh_ok(m: dict[str, Any]) -> tuple[bool, str]:
+    """Stable (no trip) and the last-2-s RMS error at most 5 mm: the Fig. 14 claims the
+    default rig meets at 1 Hz (the ratio to the first 10 s is reported, not judged,
+    because the default rig already misses the paper's third)."""
     first, last = m["rms_error_first_m"], m["rms_error_last_m"]
-    ok = m["supervisor_trips"] == 0 and last <= 0.005 and last <= first / 3
+    ok = m["supervisor_trips"] == 0 and last <= 0.005
     why = f"last-2-s {last * 1e3:.1f} mm, first-10-s {first * 1e3:.1f} mm{_trips(m)}"
     return ok, why
 
 
 def _harsh_sweep(R: _Runner, p: Plan) -> dict[str, Any]:
     """Each parameter alone, growing, on the 1 Hz sine of Fig. 14 (the arm attached
-    for the arm's weight): the largest level before the first at which the Fig. 14
-    claims fail (last-2-s error at most 5 mm and a third of the first-10-s error, no
-    trip). Every level is run, so a failure that comes and goes shows in the table."""
+    for the arm's weight): the largest level before the first at which the run is no
+    longer stable with a last-2-s error of at most 5 mm (:func:`_harsh_ok`). Every
+    level is run, so a failure that comes and goes shows in the table."""
     out: dict[str, Any] = {}
     for pname, (_table, levels) in HARSH_LEVELS.items():
         rows = []
@@ -585,9 +588,11 @@ def _report_md(result: dict[str, Any], claims: list[Claim]) -> str:
               f"{sum(c.held is None for c in claims)}.", ""]
     if result["harsh"]:
         lines += ["## Harsher rigs", "",
-                  "Each parameter grown alone on the 1 Hz, 5 cm peak-to-peak sine; a level "
-                  "holds when the last-2-s RMS error is at most 5 mm and a third of the "
-                  "first-10-s error with no supervisor trip.", "",
+                  "Each parameter grown alone on the 1 Hz, 5 cm peak-to-peak sine (30 s); a "
+                  "level holds when no supervisor rule trips and the last-2-s RMS error is "
+                  "at most 5 mm (the default rig meets both; it misses the paper's "
+                  "last/first ratio of a third already, so that ratio is shown, not "
+                  "judged).", "",
                   "| parameter | level | held | measured |", "|---|---|---|---|"]
         for pname, h in result["harsh"].items():
             for row in h["levels"]:

@@ -278,6 +278,8 @@ def _estimator_metrics(series, dt) -> dict[str, Any]:
         lag_x, noise_x = mt.lag_and_noise(x[keep], x_true, dt)
         lag_v, noise_v = mt.lag_and_noise(v[keep], v_true, dt)
         out[name] = {
+            # mean offset from the truth (calibration), beside the noise and lag
+            "position_bias_m": float(np.mean(x[keep] - x_true)),
             "position_noise_m": noise_x,
             "velocity_noise_m_s": noise_v,
             "position_lag_ms": lag_x * 1e3,
