@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -366,6 +367,18 @@ class Runtime:
             elif cmd == "import":
                 self.state = ctl.import_learned(self.state, self.params, arg)
                 self._emit("learned_imported", {})
+            elif cmd == "patient":
+                self._apply_patient(arg)
+
+    def _apply_patient(self, patient: dict[str, Any]) -> None:
+        if self.mode is Mode.ACTIVE:  # never swap the model under a running task
+            self._emit("refused", {"command": "patient", "reason": "a task is running"})
+            return
+        self.params = _params_for_patient(self.params, patient)
+        # A fresh state on the new geometry where the arm is now, learned weights from
+        # this patient's prior; a stored map imported next replaces them.
+        self.state = ctl.initial_state(self.params, self._last_reading)
+        self._emit("patient", {"patient": _jsonable(patient)})
 
     # ------------------------------------------------------------------ facade
     def start_task(self, task: TaskSpec) -> None:
@@ -383,6 +396,18 @@ class Runtime:
     def set_params(self, changes: dict[str, Any]) -> None:
         ctl.update_params(self.params, changes)  # validate now so the caller hears of errors
         self._mailbox.append(("params", dict(changes)))
+
+    def set_patient(self, patient: dict[str, Any]) -> None:
+        """Rebuild the controller parameters for ``patient`` at the next tick boundary.
+
+        ``patient`` has ``upper_arm_length_m``, ``shoulder_offset_m`` and ``arm_weight_n``
+        (see ``ControllerParams.build``); gains, estimator, switches and valve map stay.
+        The state restarts where the arm is from the patient's prior (device calibration
+        plus arm weight); call :meth:`import_learned` after this to warm-start from a
+        stored map. Refused (an event) while a task runs; bad values raise ValueError here.
+        """
+        _params_for_patient(self.params, patient)  # refuse bad values in the caller's thread
+        self._mailbox.append(("patient", dict(patient)))
 
     def import_learned(self, data: dict[str, Any]) -> None:
         ctl.check_learned(data)  # refuse bad data in the caller's thread
@@ -455,6 +480,26 @@ class Runtime:
                 return True
             time.sleep(0.002)
         return predicate()
+
+
+def _params_for_patient(
+    params: ctl.ControllerParams, patient: dict[str, Any]
+) -> ctl.ControllerParams:
+    """``params`` on the patient's geometry and prior, everything else unchanged."""
+    fresh = ctl.ControllerParams.build(
+        params.kind,
+        dt=params.dt,
+        options={
+            "estimator": params.estimator,
+            "smoothing": params.smoothing,
+            "adaptation": params.adaptation,
+            "leak_adaptation": params.leak_adaptation,
+            "gains": dataclasses.asdict(params.gains),
+        },
+        patient=patient,
+    )
+    # build() loads the default valve map; keep the one this runtime runs with.
+    return dataclasses.replace(fresh, valve_map=params.valve_map, map_packed=params.map_packed)
 
 
 def _jsonable(obj: Any) -> Any:

@@ -135,7 +135,13 @@ def start(
     live.session_id = session.id
     if recorder is not None:
         recorder.session_started(session.id)
+    patient = _patient_options(session)
     try:
+        # The controller on this patient's geometry and prior (arm weight) before the map:
+        # the Runtime has set_patient; a facade without it (the tests' fakes) keeps its own.
+        set_patient = getattr(runtime, "set_patient", None)
+        if set_patient is not None:
+            set_patient(patient)
         if warm is not None:
             runtime.import_learned(warm.learned)
         runtime.start_task(spec)
@@ -144,6 +150,9 @@ def start(
         if recorder is not None:
             recorder.session_stopped()
         raise _refused(exc) from exc
+    on_patient = getattr(request.app.state, "on_patient", None)
+    if on_patient is not None:  # the composition root's hook: the 3D scene redraws the arm
+        on_patient(patient)
     session.status = "running"
     session.started_at = utcnow()
     session.controller_params = {
@@ -349,7 +358,9 @@ async def stream(websocket: WebSocket, token: str = "") -> None:
             msg = snapshot_message(runtime.snapshot(), app.state.live.session_id, alarms)
             await websocket.send_json(msg)
             frames += 1
-            next_t += WS_PERIOD_S
+            # After a stall (a slow client, a busy loop) restart the schedule from now
+            # instead of sending the missed frames back to back.
+            next_t = max(next_t + WS_PERIOD_S, loop.time())
             await asyncio.sleep(max(0.0, next_t - loop.time()))
     except (WebSocketDisconnect, RuntimeError):
         return
