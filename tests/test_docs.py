@@ -50,18 +50,9 @@ class Row:
 
 
 def split_cells(line: str) -> list[str]:
-    """Cells of a Markdown table line, ignoring ``|`` inside backtick spans."""
-    cells, buf, in_code = [], [], False
-    for ch in line.strip().strip("|"):
-        if ch == "`":
-            in_code = not in_code
-        if ch == "|" and not in_code:
-            cells.append("".join(buf).strip())
-            buf = []
-        else:
-            buf.append(ch)
-    cells.append("".join(buf).strip())
-    return cells
+    """Cells of a Markdown table line; an escaped ``\\|`` stays in its cell (as on GitHub)."""
+    inner = line.strip().removeprefix("|").removesuffix("|")
+    return [c.replace("\\|", "|").strip() for c in re.split(r"(?<!\\)\|", inner)]
 
 
 @cache
@@ -153,10 +144,11 @@ def defined_tests(path: str) -> frozenset[str]:
 # ------------------------------------------------------------------------------ the parser
 
 
-def test_cell_splitting_keeps_pipes_inside_code() -> None:
-    assert split_cells("| (21) | cost `J = ||A C - B||^2` | `a.b` | `t` | n |") == [
+def test_cell_splitting_keeps_escaped_pipes() -> None:
+    assert split_cells(r"| (21) | cost `J = \|\|A C - B\|\|^2` | `a.b` | `t` | n |") == [
         "(21)", "cost `J = ||A C - B||^2`", "`a.b`", "`t`", "n",
     ]  # fmt: skip
+    assert split_cells("|a|b|") == ["a", "b"]
 
 
 def test_citation_parser() -> None:
