@@ -328,10 +328,14 @@ def _backdrive_metrics(series, rig) -> dict[str, Any]:
     t = series["t_s"]
     keep = np.nonzero(t >= t[0] + 1.0)[0]
     F = _true_task_force(series["q"][keep], series["f_true"][keep], rig._g)
-    mag = np.linalg.norm(F[:, :3], axis=1)
+    # zero-force mode still applies the learned model Y a_hat (F_des); what the patient
+    # has to push against beyond it is the actuators' departure from that
+    E = F[:, :3] - series["F_des"][keep, :3]
+    mag = np.linalg.norm(E, axis=1)
     return {
-        "backdrive_force_rms_n": mt.rms(F[:, :3]),
+        "backdrive_force_rms_n": mt.rms(E),
         "backdrive_force_max_n": float(mag.max()),
+        "model_force_rms_n": mt.rms(series["F_des"][keep, :3]),
         "hand_speed_rms_m_s": mt.rms(series["xd"][keep, :3]),
     }
 
