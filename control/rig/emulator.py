@@ -19,7 +19,9 @@ import argparse
 import collections
 import contextlib
 import enum
+import gc
 import math
+import os
 import select
 import signal
 import socket
@@ -38,6 +40,7 @@ from control.rig import protocol as proto
 from control.rig.base import SAFE_VOLTAGE_V, Command, MockRig, Rig
 
 __all__ = [
+    "BENCHES",
     "BridgeState",
     "EmulatorServer",
     "EmulatorStats",
@@ -45,6 +48,7 @@ __all__ = [
     "add_arguments",
     "main",
     "make_rig",
+    "raise_priority",
 ]
 
 #: Watchdog limits the bridge accepts from a HELLO, ms.
@@ -106,14 +110,46 @@ class EmulatorStats:
     trips: list[tuple[float, float]] = field(default_factory=list)  #: (trip, last host rx)
 
 
+#: ``--bench`` name -> (RigInfo kind, class name in ``control.rig.sim``).
+BENCHES: dict[str, tuple[str, str]] = {
+    "arm": ("arm", "SimRig"),
+    "cylinder": ("cylinder", "CylinderBench"),
+    "valve": ("valve_bench", "ValveBench"),
+}
+
+
 def make_rig(
-    clock: WallClock, scenario: str | Path | None = None, seed: int = 0, mock: bool = False
+    clock: WallClock,
+    scenario: str | Path | None = None,
+    seed: int = 0,
+    mock: bool = False,
+    bench: str = "arm",
 ) -> Rig:
     """The rig behind the emulated bridge.
 
-    ``control.rig.sim.SimRig`` when it is importable and ``mock`` is false, configured
-    from the scenario file's ``[rig]`` and ``[patient]`` tables; else a ``MockRig``.
+    Parameters
+    ----------
+    clock
+        The bridge's clock; the simulated plant integrates up to it on every sample.
+    scenario
+        TOML file whose ``[rig]`` and ``[patient]`` tables configure the simulation.
+    seed
+        Seed of the simulated rig.
+    mock
+        Serve a :class:`~control.rig.base.MockRig` instead of a simulation.
+    bench
+        Which simulated rig (a key of :data:`BENCHES`; ``valve_bench`` is accepted for
+        ``valve``): the arm (``SimRig``), the cylinder bench or the valve bench.
+
+    Returns
+    -------
+    Rig
+        ``control.rig.sim``'s rig of that kind when it is importable and ``mock`` is
+        false; else a ``MockRig``.
     """
+    bench = "valve" if bench == "valve_bench" else bench
+    if bench not in BENCHES:
+        raise ValueError(f"bench must be one of {', '.join(BENCHES)}, not {bench!r}")
     overrides: dict[str, Any] = {}
     if scenario is not None:
         with open(scenario, "rb") as f:
@@ -121,14 +157,15 @@ def make_rig(
         overrides = {k: data[k] for k in ("rig", "patient") if k in data}
     if not mock:
         try:
-            from control.rig.sim import SimConfig, SimRig
+            from control.rig import sim
         except ImportError:
-            if scenario is not None:
+            if scenario is not None or bench != "arm":
                 raise RuntimeError(
-                    "--scenario needs control.rig.sim.SimRig, which is not available"
+                    "--scenario and --bench need control.rig.sim, which is not available"
                 ) from None
         else:
-            return SimRig(clock, config=SimConfig.from_overrides(overrides), seed=seed)
+            cls = getattr(sim, BENCHES[bench][1])
+            return cls(clock, config=sim.SimConfig.from_overrides(overrides), seed=seed)
     return MockRig()
 
 
@@ -209,6 +246,11 @@ class EmulatorServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.rig.configure()
+        # Integrate and sample once now, so the first HELLO is not answered a second
+        # late: a simulated rig compiles (or loads from numba's cache) its plant the
+        # first time it integrates, which needs a sample period to have gone by.
+        self.clock.sleep_until(self.clock.now() + 2 * self.period_s)
+        self.rig.read()
 
     # -- public -------------------------------------------------------------------------
 
@@ -543,6 +585,30 @@ def _hello_nonce(data: bytes) -> int:
     return 0
 
 
+def raise_priority(fifo_priority: int = 10) -> str:
+    """Ask for a real-time scheduling class, else a raised nice level, for this process.
+
+    A hardware bridge samples from a timer interrupt; an emulator in a process competes
+    with everything else on the machine, and on a loaded machine the scheduler can keep
+    it off the CPU for longer than the host's 20 ms LOST limit. ``SCHED_FIFO`` (Linux,
+    needs ``CAP_SYS_NICE``) wakes it within microseconds; the sampler sleeps most of
+    each period, so it cannot monopolise a CPU (and the kernel throttles real-time
+    tasks at 95 % anyway).
+
+    Returns
+    -------
+    str
+        What was obtained, for the start-up line.
+    """
+    with contextlib.suppress(AttributeError, OSError, PermissionError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+        return f"SCHED_FIFO {fifo_priority}"
+    with contextlib.suppress(AttributeError, OSError, PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+        return "nice -10"
+    return "normal priority (no permission to raise it)"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``pneuwrex rig-emulator``."""
     parser.add_argument(
@@ -558,6 +624,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="TOML file whose [rig] and [patient] tables set up the sim",
     )
+    parser.add_argument(
+        "--bench",
+        choices=sorted(BENCHES),
+        default="arm",
+        help="which simulated rig to serve: the arm, the cylinder bench or the valve bench",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rig")
     parser.add_argument(
         "--mock", action="store_true", help="serve a MockRig (mirrors commands) instead of the sim"
@@ -569,6 +641,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after this many seconds (default: run until killed)",
     )
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="READING rate")
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="ask the OS for a real-time (SCHED_FIFO) or raised priority, when permitted, "
+        "so a loaded machine does not starve the 1 kHz sampler",
+    )
     parser.add_argument(
         "--spin-us",
         type=float,
@@ -588,7 +666,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Run the emulator until SIGINT/SIGTERM (or ``--duration``); exit code 0."""
     clock = WallClock(spin_s=args.spin_us * 1e-6)
-    rig = make_rig(clock, args.scenario, args.seed, mock=args.mock)
+    rig = make_rig(clock, args.scenario, args.seed, mock=args.mock, bench=args.bench)
     faults = Faults(
         drop_every=args.drop_every,
         duplicate_every=args.duplicate_every,
@@ -606,8 +684,18 @@ def main(args: argparse.Namespace) -> int:
         faults=faults,
         seed=args.seed,
     )
+    priority = raise_priority() if args.realtime else "normal priority"
+    # Everything built so far (numba, numpy, the rig) lives as long as the process: move
+    # it out of the collector's sight, so a full collection does not scan it and stall
+    # the sampler for tens of milliseconds.
+    gc.collect()
+    gc.freeze()
     host, port = server.address
-    print(f"rig-emulator listening on {host}:{port} ({type(rig).__name__})", flush=True)
+    print(
+        f"rig-emulator listening on {host}:{port} ({type(rig).__name__}, {rig.info.kind}, "
+        f"{priority})",
+        flush=True,
+    )
 
     def _stop(signum: int, frame: object) -> None:
         server.stop()
