@@ -24,13 +24,16 @@ def _numba_cache_dir() -> str:
     numba's own cache checks only the file of the function it caches, but our compiled
     functions call compiled functions of other modules (the controller step calls the
     kinematics): after an edit there, a cached caller would keep the old code. Keying
-    the folder by a hash of every source file makes any edit start a fresh cache.
+    the folder by a hash of every module that uses numba makes such an edit start a
+    fresh cache.
     """
     root = _Path(__file__).resolve().parent
     h = _hashlib.sha1(__version__.encode())
     for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode())
-        h.update(path.read_bytes())
+        text = path.read_bytes()
+        if b"numba" in text:  # only modules with compiled code can make a cache stale
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(text)
     base = _Path(_os.environ.get("XDG_CACHE_HOME", _Path.home() / ".cache"))
     return str(base / "pneuwrex" / f"numba-{h.hexdigest()[:16]}")
 

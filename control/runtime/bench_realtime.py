@@ -64,8 +64,9 @@ def runtime_loop(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
         tick()
         lates.append(runtime._last_tick_start - t_due)
 
-    runtime.tick = timed_tick  # type: ignore[method-assign]
     runtime.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
+    runtime.warm_up()
+    runtime.tick = timed_tick  # type: ignore[method-assign]
     runtime.start()
     time.sleep(seconds)
     runtime.close()
@@ -85,6 +86,7 @@ def realtime_bench(seconds: float = 60.0) -> dict[str, object]:
     out: dict[str, object] = {"seconds_per_phase": seconds}
     out["bare_idle"] = bare_loop(seconds)
     out["runtime_idle"] = runtime_loop(seconds)
+    out["runtime_serving"] = runtime_serving(seconds)
     hog = _cpu_hog()
     try:
         out["bare_loaded"] = bare_loop(seconds)
@@ -92,8 +94,108 @@ def realtime_bench(seconds: float = 60.0) -> dict[str, object]:
     finally:
         hog.kill()
         hog.wait()
-    for phase in ("idle", "loaded"):
-        bare = out[f"bare_{phase}"]["late_over_0_5ms_pct"]
+    for phase, bare_phase in (("idle", "idle"), ("loaded", "loaded"), ("serving", "idle")):
+        bare = out[f"bare_{bare_phase}"]["late_over_0_5ms_pct"]
         ours = out[f"runtime_{phase}"]["late_over_0_5ms_pct"]
         out[f"late_ratio_{phase}"] = ours / bare if bare > 0 else None
+    return out
+
+
+_LOAD_SCRIPT = r"""
+import asyncio, json, sys, time
+import httpx, websockets
+base, email, password, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+async def main():
+    async with httpx.AsyncClient(base_url=base, timeout=5.0) as c:
+        tok = (await c.post("/api/v1/auth/login",
+                            json={"email": email, "password": password})).json()["access_token"]
+        h = {"Authorization": f"Bearer {tok}"}
+        n = 0
+        ws_url = base.replace("http", "ws") + "/api/v1/runtime/ws?token=" + tok
+        async def ws_reader():
+            async with websockets.connect(ws_url) as ws:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    await ws.recv()
+        task = asyncio.create_task(ws_reader())
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            await c.get("/api/v1/runtime", headers=h)
+            await c.get("/api/v1/patients", headers=h)
+            n += 2
+            await asyncio.sleep(0.02)
+        await task
+        print(json.dumps({"requests": n}))
+asyncio.run(main())
+"""
+
+
+def runtime_serving(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
+    """The loop beside the service (HTTP requests, a 30 Hz WebSocket) and the 3D scene.
+
+    Everything the console runs shares this interpreter: the loop thread, uvicorn's
+    event loop answering a client process (~100 requests/s plus the live socket) and
+    viser updating its scene at 30 Hz.
+    """
+    import socket
+    import tempfile
+    import threading
+
+    import uvicorn
+
+    from control.runtime.api import TaskSpec
+    from server.bootstrap import create_first_admin
+    from server.compose import build_services
+    from server.config import get_settings
+    from server.migrate import upgrade
+
+    with tempfile.TemporaryDirectory() as tmp:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            api_port = s.getsockname()[1]
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            viewer_port = s.getsockname()[1]
+        url = f"sqlite:///{tmp}/bench.db"
+        settings = get_settings(database_url=url, api_port=api_port, viewer_port=viewer_port)
+        upgrade(url)
+        create_first_admin(url, "bench@pneuwrex.local", "bench-password-1", clinic="Bench")
+        services = build_services(settings, with_scene=True, seed=3)
+        runtime = services.runtime
+        lates: list[float] = []
+        tick = runtime.tick
+
+        def timed_tick() -> None:
+            t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
+            tick()
+            lates.append(runtime._last_tick_start - t_due)
+
+        runtime.tick = timed_tick  # type: ignore[method-assign]
+        server = uvicorn.Server(uvicorn.Config(services.app, host="127.0.0.1", port=api_port,
+                                               log_level="warning"))
+        web = threading.Thread(target=server.run, daemon=True)
+        web.start()
+        while not server.started:
+            time.sleep(0.05)
+        runtime.start_task(TaskSpec("reach_game", {}))
+        runtime.warm_up()
+        services.start()
+        load = subprocess.Popen(
+            [sys.executable, "-c", _LOAD_SCRIPT, f"http://127.0.0.1:{api_port}",
+             "bench@pneuwrex.local", "bench-password-1", str(seconds)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        out_text, err_text = load.communicate(timeout=seconds + 60)
+        if load.returncode:
+            print(err_text, file=sys.stderr)
+        services.stop()
+        server.should_exit = True
+        web.join(10)
+    out = _summary(np.asarray(lates[200:]), 1.0 / rate_hz)
+    try:
+        import json
+
+        out["requests_served"] = json.loads(out_text.strip().splitlines()[-1])["requests"]
+    except (ValueError, IndexError, KeyError):
+        out["requests_served"] = None
     return out

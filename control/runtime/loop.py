@@ -190,6 +190,19 @@ class Runtime:
         finally:
             self.rig.close()
 
+    def warm_up(self, ticks: int = 3) -> None:
+        """Run a few ticks to load (or compile) all compiled code, then restart timing.
+
+        The first tick of a process can take seconds while numba loads its cache; the
+        loop's lateness statistics and the overrun rule must not count that.
+        """
+        for _ in range(ticks):
+            self.tick()
+        self._t_next = None
+        self._late = _LatenessHistogram()
+        self._overruns = 0
+        self._longest_tick_s = 0.0
+
     def _run(self) -> None:
         while self._running.is_set():
             self.tick()
@@ -368,13 +381,13 @@ class Runtime:
                 self.state = ctl.import_learned(self.state, self.params, arg)
                 self._emit("learned_imported", {})
             elif cmd == "patient":
-                self._apply_patient(arg)
+                self._apply_patient(*arg)
 
-    def _apply_patient(self, patient: dict[str, Any]) -> None:
+    def _apply_patient(self, params: ctl.ControllerParams, patient: dict[str, Any]) -> None:
         if self.mode is Mode.ACTIVE:  # never swap the model under a running task
             self._emit("refused", {"command": "patient", "reason": "a task is running"})
             return
-        self.params = _params_for_patient(self.params, patient)
+        self.params = params
         # A fresh state on the new geometry where the arm is now, learned weights from
         # this patient's prior; a stored map imported next replaces them.
         self.state = ctl.initial_state(self.params, self._last_reading)
@@ -406,8 +419,9 @@ class Runtime:
         plus arm weight); call :meth:`import_learned` after this to warm-start from a
         stored map. Refused (an event) while a task runs; bad values raise ValueError here.
         """
-        _params_for_patient(self.params, patient)  # refuse bad values in the caller's thread
-        self._mailbox.append(("patient", dict(patient)))
+        # Built here, not in the loop: loading the maps takes tens of ms, a late tick.
+        params = _params_for_patient(self.params, patient)
+        self._mailbox.append(("patient", (params, dict(patient))))
 
     def import_learned(self, data: dict[str, Any]) -> None:
         ctl.check_learned(data)  # refuse bad data in the caller's thread

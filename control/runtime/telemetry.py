@@ -39,20 +39,42 @@ class TelemetryRing:
         Rows kept; at 1 kHz the default holds 20 s.
     """
 
-    def __init__(self, capacity: int = 20_000) -> None:
+    def __init__(self, capacity: int = 20_000, buffer=None) -> None:
         if capacity < 2:
             raise ValueError("capacity must be at least 2 rows")
         self.capacity = capacity
-        self._rows = np.full((capacity, ROW_WIDTH), np.nan)
-        self.count = 0  #: rows ever written (the writer's position)
+        if buffer is None:
+            buffer = bytearray(self.nbytes(capacity))
+            fresh = True
+        else:
+            fresh = False
+        # One block: the writer's position (int64), then the rows. In shared memory the
+        # loop's process writes and another process reads: on x86 stores become visible
+        # in order, so a reader that sees the new count sees the row written before it.
+        self._count = np.frombuffer(buffer, dtype=np.int64, count=1)
+        self._rows = np.frombuffer(buffer, dtype=np.float64, offset=8,
+                                   count=capacity * ROW_WIDTH).reshape(capacity, ROW_WIDTH)
+        if fresh:
+            self._rows[:] = np.nan
+            self._count[0] = 0
+
+    @staticmethod
+    def nbytes(capacity: int) -> int:
+        """Bytes a ring of ``capacity`` rows needs (for a shared-memory block)."""
+        return 8 + 8 * capacity * ROW_WIDTH
+
+    @property
+    def count(self) -> int:
+        """Rows ever written (the writer's position)."""
+        return int(self._count[0])
 
     def row(self) -> np.ndarray:
         """The row the writer fills next (a view; call :meth:`commit` when done)."""
-        return self._rows[self.count % self.capacity]
+        return self._rows[self._count[0] % self.capacity]
 
     def commit(self) -> None:
         """Publish the row filled through :meth:`row`."""
-        self.count += 1
+        self._count[0] += 1
 
     def latest(self, n: int) -> np.ndarray:
         """A copy of the newest ``n`` rows (fewer if fewer were written), oldest first."""
@@ -61,7 +83,7 @@ class TelemetryRing:
         start = end - n
         idx = np.arange(start, end) % self.capacity
         rows = self._rows[idx]  # fancy indexing copies
-        overwritten = self.count - self.capacity - start
+        overwritten = self.count - self.capacity - start  # re-read: did the writer lap us?
         if overwritten > 0:  # the writer lapped us while we copied
             rows = rows[overwritten:]
         return rows

@@ -100,9 +100,9 @@ CY_VDB = 5
 CY_AROD = 6
 
 
-# Not cached: numba's cache would keep an old copy of the kinematics compiled into these
-# two functions after control/laws/kinematics.py changes (it tracks only this file).
-@numba.njit(cache=False)
+# Cached like the rest: control/__init__.py keys numba's cache folder by the source of
+# the whole package, so an edit to the kinematics cannot leave a stale copy here.
+@numba.njit(cache=True)
 def dynamics_terms(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, M, tg, J, R4):
     """Mass matrix, gravity torque, hand Jacobians and potential energy at ``q``.
 
@@ -193,7 +193,7 @@ def dynamics_terms(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, M, tg, J
     return V
 
 
-@numba.njit(cache=False)
+@numba.njit(cache=True)
 def arm_linearize(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, eps, L_q, L_M, L_tg,
                   L_J, L_Jc, L_l, L_x, L_R, L_V):
     """Taylor data of the arm's dynamics about ``q`` (forward differences, step ``eps``).
