@@ -6,19 +6,24 @@ constructs these pieces or wires them together.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from fastapi import FastAPI
 
 from control.clock import Clock, WallClock
 from control.compose import build_runtime, build_sim_rig
+from control.runtime.api import TaskSpec
 from control.runtime.loop import Runtime
 from server.config import Settings
 from server.main import create_app
 
-__all__ = ["Services", "build_services"]
+__all__ = ["SIM_PATIENT", "ConsoleRuntime", "Services", "build_services", "console_task",
+           "game_targets"]
 
 log = logging.getLogger("pneuwrex.compose")
 
@@ -46,13 +51,135 @@ class Services:
         self.runtime.close()
 
 
+#: The simulated patient on ``rig = "sim"``: they play the reaching game (``reach``
+#: effort toward each target the game shows) with a gravity weakness at half strength,
+#: so the learned impairment map has something to find.
+SIM_PATIENT = {"effort": "reach", "impairment": "gravity", "strength": 0.5}
+
+
 def _build_rig(settings: Settings, clock: Clock, seed: int):
     if settings.rig == "sim":
-        return build_sim_rig(clock, "arm", None, seed)
+        return build_sim_rig(clock, "arm", {"patient": dict(SIM_PATIENT)}, seed)
     from control.rig.udp import UdpRig
 
     host, _, port = settings.rig[len("udp://") :].rpartition(":")
     return UdpRig(host, int(port))
+
+
+#: Timing limits on the simulated rig, s and ticks. A Python loop sharing two cores with
+#: the web server, the 3D scene and other jobs misses 20 ms now and then (measured: p99.9
+#: lateness 18-20 ms at a load average of 6), and the default rule would end the demo in
+#: seconds. The simulated plant integrates a stall exactly and hurts nobody; a real rig
+#: (``udp://``) keeps the supervisor's default 20 ms / 50 ticks.
+SIM_MAX_LATENESS_S = 0.25
+SIM_OVERRUN_BURST = 2000
+
+
+def _sim_limits(kind: str, patient: dict[str, Any] | None):
+    from control.controller import ControllerParams, default_limits
+
+    base = default_limits(ControllerParams.build(kind, patient=patient))
+    return dataclasses.replace(
+        base, max_lateness_s=SIM_MAX_LATENESS_S, overrun_burst=SIM_OVERRUN_BURST
+    )
+
+
+# ----------------------------------------------------------------- console task options
+def _out_and_back(points: list[list[float]], n: int) -> list[list[float]]:
+    """``n`` targets: each point, then the centre, cycling through ``points``."""
+    seq = [t for p in points for t in (p, [0.0, 0.0, 0.0])]
+    return [list(map(float, seq[i % len(seq)])) for i in range(max(1, n))]
+
+
+def game_targets(target_set: str, reach_range_m: float, n_targets: int) -> list[list[float]]:
+    """Reaching-game targets from the console's target set, range and count.
+
+    Offsets from the RBF grid centre, m, in the horizontal plane through it (where the
+    runtime's default game plays), ``y`` scaled by 2/3 like the runtime's default set
+    because the workspace is shallower front to back than it is wide.
+
+    Parameters
+    ----------
+    target_set
+        ``centre_out`` (eight directions), ``grid`` (the eight outer points of a 3 x 3
+        grid) or ``random`` (seeded, inside the range); each target is followed by the
+        centre.
+    reach_range_m
+        Distance from the centre to the farthest targets, m.
+    n_targets
+        Targets shown before the set repeats.
+    """
+    r = float(reach_range_m)
+    if target_set == "centre_out":
+        pts = [[r * math.cos(a), 2 / 3 * r * math.sin(a), 0.0]
+               for a in (2 * math.pi * k / 8 for k in range(8))]
+    elif target_set == "grid":
+        pts = [[i * r, j * 2 / 3 * r, 0.0] for i in (-1, 0, 1) for j in (-1, 0, 1)
+               if (i, j) != (0, 0)]
+    elif target_set == "random":
+        rng = np.random.default_rng(0)  # the same "random" set every session
+        a = rng.uniform(0.0, 2 * math.pi, 8)
+        rho = r * np.sqrt(rng.uniform(0.1, 1.0, 8))
+        pts = [[float(d * math.cos(t)), float(2 / 3 * d * math.sin(t)), 0.0]
+               for d, t in zip(rho, a, strict=True)]
+    else:
+        raise ValueError(f"target_set must be centre_out, grid or random, not {target_set!r}")
+    return _out_and_back(pts, n_targets)
+
+
+#: Console options the runtime's tasks do not take yet: dropped with a warning.
+_NOT_APPLIED = ("assistance", "forgetting")
+
+
+def console_task(spec: TaskSpec) -> TaskSpec:
+    """The console's task options (docs/console.md) as the runtime's task takes them.
+
+    The console plans a game by range, count, target set and time per target; the
+    runtime's ``reach_game`` takes a target list and a timeout. Options the runtime does
+    not have (the assistance scales, the forgetting rate; ``duration_s`` of a trajectory
+    task) are logged and dropped rather than refused, so a console session runs.
+    """
+    o = dict(spec.options)
+    dropped = [k for k in _NOT_APPLIED if o.pop(k, None) is not None]
+    if spec.kind == "reach_game":
+        if "targets" not in o and {"reach_range_m", "n_targets", "target_set"} & set(o):
+            o["targets"] = game_targets(
+                str(o.pop("target_set", "centre_out")),
+                float(o.pop("reach_range_m", 0.15)),
+                int(o.pop("n_targets", 16)),
+            )
+        for k in ("reach_range_m", "n_targets", "target_set"):
+            o.pop(k, None)
+        if "target_time_s" in o:
+            o["timeout_s"] = float(o.pop("target_time_s"))
+    elif spec.kind == "assist":
+        if o.get("trajectory") == "min_jerk" and "reach_range_m" in o:
+            r = float(o.pop("reach_range_m"))
+            o.setdefault("from_m", -r)
+            o.setdefault("to_m", r)
+        for k in ("reach_range_m", "n_targets", "target_time_s", "target_set", "duration_s"):
+            if o.pop(k, None) is not None:
+                dropped.append(k)
+    if dropped:
+        log.warning("task %s: options %s are not applied by the runtime", spec.kind, dropped)
+    return TaskSpec(spec.kind, o)
+
+
+class ConsoleRuntime:
+    """The runtime as the service sees it: console task options translated on start.
+
+    Everything else is the wrapped :class:`control.runtime.loop.Runtime` itself.
+    """
+
+    def __init__(self, runtime: Runtime) -> None:
+        self._runtime = runtime
+
+    def start_task(self, task: TaskSpec) -> None:
+        """Start ``task`` with its options translated by :func:`console_task`."""
+        self._runtime.start_task(console_task(task))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._runtime, name)
 
 
 def build_services(
@@ -61,21 +188,33 @@ def build_services(
     """Build the rig (simulated or UDP), the runtime, the app with its pages, the scene.
 
     The simulated patient on a simulated rig plays the reaching game: the runtime
-    hands every target it shows to the patient model.
+    hands every target it shows to the patient model. Until a session names its
+    patient (``Runtime.set_patient`` on ``POST /runtime/start``), the controller runs on
+    the simulated patient's geometry and arm weight (default geometry on a UDP rig).
     """
     from web.pages import mount_pages
 
     clock = clock or WallClock()
     rig = _build_rig(settings, clock, seed)
     on_target = None
+    patient = None
     if settings.rig == "sim":
         on_target = rig.patient.set_intent_target_callback()
-    runtime = build_runtime(rig, clock, on_target=on_target)
-    app = create_app(settings, runtime)
+        patient = {**rig.patient_geometry(), "arm_weight_n": rig.config.patient.arm_weight_n}
+    limits = None
+    if settings.rig == "sim":
+        limits = _sim_limits(rig.info.kind, patient)
+    runtime = build_runtime(rig, clock, patient=patient, on_target=on_target, limits=limits)
+    app = create_app(settings, ConsoleRuntime(runtime))
     mount_pages(app, viewer_port=settings.viewer_port)
     scene = None
     if with_scene:
         from web.scene import ArmScene
 
         scene = ArmScene(runtime, host=settings.host, port=settings.viewer_port)
+
+        def on_patient(p: dict[str, Any]) -> None:
+            scene.set_geometry(float(p["upper_arm_length_m"]), float(p["shoulder_offset_m"]))
+
+        app.state.on_patient = on_patient
     return Services(settings, runtime, rig, app, scene)
