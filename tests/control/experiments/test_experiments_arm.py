@@ -28,7 +28,7 @@ def test_fig10_kalman_less_noisy_and_less_delayed_than_butterworth():
     assert k["velocity_lag_ms"] < b["velocity_lag_ms"]
 
 
-@pytest.mark.xfail(reason="measured effort ratio 0.88 (302 vs 343 V/s in the full run)",
+@pytest.mark.xfail(reason="measured effort ratio 0.88 (302 vs 341 V/s in the full run)",
                    strict=False)
 def test_fig11_kalman_effort_at_most_half_of_butterworth():
     base = {"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 1.0},
@@ -38,7 +38,7 @@ def test_fig11_kalman_effort_at_most_half_of_butterworth():
     assert ek["control_effort_v_s"] <= 0.5 * eb["control_effort_v_s"]
 
 
-@pytest.mark.xfail(reason="last/first ratio 0.46 at 2 Hz in the full 90 s run (4.1 vs 8.9 mm)",
+@pytest.mark.xfail(reason="last/first ratio 0.41 at 2 Hz in the full 90 s run (3.6 vs 8.7 mm)",
                    strict=False)
 def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz():
     m = _run({"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 2.0},
@@ -49,8 +49,9 @@ def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz():
 
 
 @pytest.mark.xfail(run=False, reason="needs the paper's 90 s: at 40 s the last-20-s error is "
-                   "12.8 mm; pneuwrex reproduce measures 9.6 mm at 90 s (held), but the large "
-                   "motion runs the plant at about 1.2x real time, too slow for the suite")
+                   "12.8 mm; pneuwrex reproduce measures 9.9 mm at 90 s, 0.72 of the first 20 s "
+                   "(not half); large motions run the plant at 1-4x real time, too slow "
+                   "for the suite")
 def test_fig15_min_jerk_without_the_arm_under_1_cm():
     m = _run({"task": {"kind": "min_jerk", "from_m": -0.2, "to_m": 0.2,
                        "peak_speed_m_s": 0.148},
