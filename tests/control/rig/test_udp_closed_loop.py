@@ -89,7 +89,26 @@ def emulator_process(bench: str, seed: int = 0, timeout_s: float = 60.0) -> Iter
         proc.stderr.close()
 
 
-def lenient_rig(port: int, clock: WallClock) -> UdpRig:
+class AgeRecordingRig(UdpRig):
+    """A UdpRig that notes, at every ``read``, how old the reading it returns is.
+
+    The age is the driver's clock minus the reading's bridge timestamp. In general the
+    two clocks need not agree (docs/rig-protocol.md, 2.3), but here both ends are
+    processes on one machine timing with ``time.perf_counter`` (CLOCK_MONOTONIC, one
+    clock for the whole system), so the difference is the reading's true age.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.ages_s: list[float] = []
+
+    def read(self):
+        r = super().read()
+        self.ages_s.append(self.clock.now() - r.t_s)
+        return r
+
+
+def lenient_rig(port: int, clock: WallClock, cls: type[UdpRig] = UdpRig) -> UdpRig:
     """A configured driver with silence limits a loaded machine cannot trip by accident.
 
     ``max_age_s`` is raised too: the driver takes its arrival time before it drains the
@@ -97,7 +116,7 @@ def lenient_rig(port: int, clock: WallClock) -> UdpRig:
     delay floor drops by the length of the stall and later readings look too old (the
     report of this test's author has the details and the fix in ``udp.py``).
     """
-    rig = UdpRig("127.0.0.1", port, clock=clock, lost_after_s=0.25, max_age_s=0.25,
+    rig = cls("127.0.0.1", port, clock=clock, lost_after_s=0.25, max_age_s=0.25,
                  watchdog_s=0.5, handshake_timeout_s=10.0)
     rig.configure()
     return rig
@@ -156,7 +175,7 @@ def run_in_process(seed: int = 0) -> dict[str, float]:
 
 def run_over_udp(port: int) -> tuple[dict[str, float], UdpRig, object]:
     clock = WallClock(spin_s=0.0003)
-    rig = lenient_rig(port, clock)
+    rig = lenient_rig(port, clock, AgeRecordingRig)
     assert rig.info.kind == "cylinder"
     runtime = build_runtime(rig, clock)  # params for the kind CONFIG reported
     relax_timing(runtime)
@@ -194,12 +213,18 @@ def test_force_sine_through_udp_tracks_like_the_in_process_bench():
     assert st.returned_new > 0.5 * ticks
     assert st.lost <= 0.01 * st.readings
     assert st.corrupt == 0 and st.wrong_version == 0
+    # ... and they were fresh: the reading the controller used was typically under
+    # 3 ms old (one bridge period, the loopback and the wait for the next tick come to
+    # about 1 ms; a reading handed on again while nothing new came in ages by a tick).
+    # A path that queues readings or hands on old ones fails here even when the loop,
+    # which closes on what it is given, still tracks.
+    assert np.median(rig.ages_s) < 0.003
     # Tracking. The wire adds up to one bridge sample period plus the loopback (about
     # 1.2 ms, 0.9 deg at 2 Hz) to the actuation delay, and a loaded wall clock adds late
-    # ticks; the in-process run measured about 0.93 in amplitude, -0.2 deg and 2.4 N
-    # RMS, and the UDP runs came within 0.01 and 1 deg of it. The tolerances allow
-    # five times that; commands not applied give an amplitude ratio near 0, and readings
-    # held up by more than about 7 ms shift the phase by more than 5 deg.
+    # ticks. Measured: the UDP runs came within 0.01 of the in-process amplitude ratio,
+    # within 1 deg of its phase and within 0.2 N of its RMS error (docs/rig-protocol.md,
+    # section 9). The tolerances allow about five times that; commands that are not
+    # applied leave an amplitude ratio near 0.
     assert udp["amplitude_ratio"] == pytest.approx(ref["amplitude_ratio"], abs=0.05)
     assert abs(udp["lag_deg"] - ref["lag_deg"]) < 5.0
     assert udp["rms_error_n"] < 1.5 * ref["rms_error_n"]
