@@ -161,7 +161,8 @@ def make_rig(
         except ImportError:
             if scenario is not None or bench != "arm":
                 raise RuntimeError(
-                    "--scenario and --bench need control.rig.sim, which is not available"
+                    "--scenario and --bench need control.rig.sim (SimRig and the benches), "
+                    "which is not available"
                 ) from None
         else:
             cls = getattr(sim, BENCHES[bench][1])

@@ -402,3 +402,79 @@ def test_a_scenario_needs_the_simulated_rig(tmp_path):
         assert isinstance(make_rig(WallClock()), MockRig)  # without one: the mock
     else:
         assert isinstance(make_rig(WallClock(), scenario, seed=1), SimRig)
+
+
+# ------------------------------------------------------------------ every simulated rig
+
+
+@pytest.mark.parametrize(
+    ("bench", "kind", "counts", "sensors"),
+    [
+        # (n_cylinders, n_chambers, n_joints, n_accel) of docs/rig-protocol.md 3.2 and the
+        # paper's benches: the arm, one cylinder with its rod held, two valves in series
+        ("arm", "arm", (4, 8, 4, 4), (False, False)),
+        ("cylinder", "cylinder", (1, 2, 0, 0), (True, False)),
+        ("valve", "valve_bench", (0, 2, 0, 0), (False, True)),
+    ],
+)
+def test_every_simulated_rig_is_served_with_its_kind_and_channels(
+    emulator, bench, kind, counts, sensors
+):
+    sim = pytest.importorskip("control.rig.sim")
+    from control.clock import WallClock
+
+    clock = WallClock(spin_s=3e-4)
+    em = emulator(rig=make_rig(clock, bench=bench, seed=2), clock=clock)
+    rig = connect(em, watchdog_s=1.0, lost_after_s=0.5, max_age_s=0.5)
+    try:
+        c = rig.config
+        assert (c.kind, c.n_cylinders, c.n_chambers, c.n_joints, c.n_accel) == (kind, *counts)
+        assert (c.has_force, c.has_flow) == sensors
+        assert rig.info.kind == kind and rig.info.n_chambers == counts[1]
+        r = run_for(rig, 0.05)[-1]
+        assert (len(r.pot_v), len(r.accel_v), len(r.p_chamber_pa)) == (
+            counts[2], counts[3], counts[1]
+        )
+        # Sensible values: the supply at its configured pressure (the transducers are
+        # good to a few kPa), vented chambers near atmosphere, and a load cell or flow
+        # sensor value exactly where the bench has one.
+        p_supply_pa = sim.SimConfig().rig.supply_kpa * 1e3 + P_ATM_PA
+        assert r.p_supply_pa == pytest.approx(p_supply_pa, rel=0.02)
+        np.testing.assert_allclose(r.p_chamber_pa, P_ATM_PA, atol=15e3)
+        assert np.isfinite(r.force_n) == sensors[0]
+        assert np.isfinite(r.flow_slpm) == sensors[1]
+        assert np.all((r.pot_v > 0.0) & (r.pot_v < 10.0))
+        # Commands reach the plant: valve 0 open to supply, the rest held at the null,
+        # fills chamber 0 towards the supply within a second.
+        rig.activate()
+        u = np.full(counts[1], 5.0)
+        u[0] = 7.0
+        target_pa = P_ATM_PA + 0.8 * (p_supply_pa - P_ATM_PA)
+        t_end = time.perf_counter() + 1.5
+        r_new = r
+        while time.perf_counter() < t_end and r_new.p_chamber_pa[0] < target_pa:
+            r_new = run_for(rig, 0.01, u)[-1]
+        assert r_new.p_chamber_pa[0] > target_pa
+        assert r_new.seq > r.seq
+        if sensors[0]:  # the cap side filled: the rod pushes out
+            assert r_new.force_n > r.force_n + 100.0
+    finally:
+        rig.close()
+
+
+def test_make_rig_names_the_benches():
+    pytest.importorskip("control.rig.sim")
+    from control.clock import WallClock
+    from control.rig.emulator import add_arguments
+
+    assert make_rig(WallClock(), bench="valve_bench").info.kind == "valve_bench"
+    with pytest.raises(ValueError, match="arm, cylinder, valve"):
+        make_rig(WallClock(), bench="wrist")
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert parser.parse_args(["--port", "0"]).bench == "arm"
+    assert parser.parse_args(["--port", "0", "--bench", "cylinder"]).bench == "cylinder"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--port", "0", "--bench", "wrist"])
