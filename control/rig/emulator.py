@@ -9,8 +9,9 @@ when the host goes silent). :class:`Faults` injects what a bad network or a sick
 does, for tests: dropped, duplicated, reordered, corrupted, truncated and stale packets,
 and silence.
 
-Run it as a process (``pneuwrex rig-emulator --port 0`` prints the port it took) or in a
-thread (``EmulatorServer(...).start()``).
+Run it as a process (``pneuwrex rig-emulator --port 0`` prints the port it took;
+``--bench arm|cylinder|valve`` picks the simulated rig, ``--realtime`` asks for a
+real-time priority) or in a thread (``EmulatorServer(...).start()``).
 """
 
 from __future__ import annotations
