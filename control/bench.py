@@ -112,18 +112,57 @@ def filterpy_comparison(n: int) -> dict[str, object]:
 
 
 def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
-    """Simulated rig plus the whole controller step, on one core, simulated clock."""
-    from control.compose import build_sim_runtime
-    from control.runtime.api import TaskSpec
+    """The simulated rig plus the whole controller step on one core, simulated clock.
 
-    runtime, _rig = build_sim_runtime(seed=1)
-    runtime.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
-    runtime.run_for(0.5)  # compile and settle
+    Exactly the issue's figure: read, step, write in a plain loop, the arm tracking a
+    1 Hz sine so the plant relinearizes as it moves; the runtime's own bookkeeping
+    (telemetry, snapshots, supervisor) is measured separately as ``runtime_factor``.
+    """
+    from control import controller as ctl
+    from control.compose import build_sim_runtime
+    from control.rig.base import Command
+    from control.runtime.api import TaskSpec
+    from control.runtime.tasks import Reference, RefMode
+    from control.trajectories import Sine
+
+    runtime, rig = build_sim_runtime(seed=1)
+    params, clock, dt = runtime.params, runtime.clock, runtime.period_s
+    rig.configure()
+    rig.activate()
+    reading = rig.read()
+    state = ctl.initial_state(params, reading)
+    sine = Sine(state.x_hat.copy(), 0, 0.025, 1.0, fade_in_s=0.0)
+    t = 0.0
+
+    def run(n: int) -> None:
+        nonlocal t, state
+        for _ in range(n):
+            t += dt
+            clock.sleep_until(t)
+            r = rig.read()
+            x, xd, xdd = sine(t)
+            u, state = ctl.step(r, Reference(RefMode.POSITION, x, xd, xdd), state, params, dt)
+            rig.write(Command(0, u))
+
+    run(200)  # load compiled code
+    n = int(seconds / dt)
     t0 = time.perf_counter()
-    runtime.run_for(seconds)
+    run(n)
     wall = time.perf_counter() - t0
-    runtime.close()
-    return {"simulated_s": seconds, "wall_s": wall, "realtime_factor": seconds / wall}
+    # the same with the whole runtime around it
+    runtime2, _ = build_sim_runtime(seed=1)
+    runtime2.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
+    runtime2.run_for(0.5)
+    t1 = time.perf_counter()
+    runtime2.run_for(seconds)
+    wall_rt = time.perf_counter() - t1
+    return {
+        "simulated_s": seconds,
+        "wall_s": wall,
+        "realtime_factor": seconds / wall,
+        "runtime_wall_s": wall_rt,
+        "runtime_factor": seconds / wall_rt,
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -44,6 +44,7 @@ __all__ = [
     "export_learned",
     "import_learned",
     "initial_state",
+    "restart_estimator",
     "step",
     "update_params",
 ]
@@ -152,6 +153,8 @@ class ControllerParams:
     map_packed: np.ndarray = dataclasses.field(repr=False)
     #: Weights a cold start begins from (see :func:`prior_weights`), (360,).
     a_hat_prior: np.ndarray = dataclasses.field(repr=False, default=None)
+    #: The device's own weight map alone: what zero-force mode applies, (360,).
+    a_hat_device: np.ndarray = dataclasses.field(repr=False, default=None)
     P: np.ndarray = dataclasses.field(repr=False, default=None)  # everything, packed
 
     def __post_init__(self) -> None:
@@ -215,6 +218,7 @@ class ControllerParams:
             raise ValueError(f"arm_weight_n must be within 0-300 N, not {arm_weight_n}")
         return cls._derive(
             a_hat_prior=prior_weights(kind, prior != "none", arm_weight_n),
+            a_hat_device=prior_weights(kind, prior != "none", 0.0),
             kind=kind,
             gains=gains,
             estimator=est,
@@ -255,9 +259,10 @@ class ControllerParams:
 
 def _pack_all(p: ControllerParams) -> np.ndarray:
     """All kernel parameters in one vector: a header of offsets, then the blocks."""
+    device = p.a_hat_device if p.a_hat_device is not None else np.zeros(N_A)
     blocks = [
         p.g_packed.ravel(), p.cyl_packed.ravel(), p.centres.ravel(), p.Phi.ravel(),
-        p.G.ravel(), p.bw_b, p.bw_a, p.k_vec, p.map_packed,
+        p.G.ravel(), p.bw_b, p.bw_a, p.k_vec, p.map_packed, device,
     ]
     header = np.zeros(16)
     header[0] = 1.0 if p.kind == "arm" else 0.0
@@ -266,7 +271,7 @@ def _pack_all(p: ControllerParams) -> np.ndarray:
     for i, b in enumerate(blocks):
         header[2 + i] = offset
         offset += b.size
-    header[11] = p.map_packed.size
+    header[12] = p.map_packed.size  # header[2..11] hold the ten blocks' offsets
     return np.ascontiguousarray(np.concatenate([header, *blocks]), dtype=np.float64)
 
 
@@ -321,6 +326,7 @@ def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> Contr
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {est!r}")
     return ControllerParams._derive(
         a_hat_prior=params.a_hat_prior,
+        a_hat_device=params.a_hat_device,
         kind=params.kind,
         gains=gains,
         estimator=est,
@@ -419,7 +425,8 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     bw_b = P[int(P[7]) : int(P[7]) + 3]
     bw_a = P[int(P[8]) : int(P[8]) + 3]
     k = P[int(P[9]) : int(P[9]) + 44]
-    vmap = P[int(P[10]) : int(P[10]) + int(P[11])]
+    vmap = P[int(P[10]) : int(P[10]) + int(P[12])]
+    a_device = P[int(P[11]) : int(P[11]) + 3 * N_RBF]
     N = S.copy()
     n_ch = 2 * n_cyl
     est = int(k[28])
@@ -481,8 +488,8 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
             if adapt_now and k[26] > 0.5:
                 N[a0 : a0 + 360] = position.adapt_weights(a_hat, gv, s, k[12:15], k[15],
                                                           k[16:19], dt)
-        else:  # zero force: the learned model alone, frozen (transparent to the patient)
-            Ya = position.model_force(gv, a_hat)
+        else:  # zero force: carry the device's own weight only (transparent to the patient)
+            Ya = position.model_force(gv, a_device)
             for j in range(3):
                 F[j] = Ya[j]
         # slew limit on assistance (the supervisor's rate rule is the safety net)
@@ -574,6 +581,23 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
 
 
 # ---------------------------------------------------------------------------- Python API
+def restart_estimator(
+    state: ControllerState, params: ControllerParams, reading: Reading
+) -> ControllerState:
+    """A state whose estimator starts again at ``reading``, keeping what was learned.
+
+    After a fault the estimate may hold NaN (a NaN sensor) or a jump (a stuck sensor
+    let go); the weights and leakage estimates are kept where finite.
+    """
+    fresh = initial_state(params, reading)
+    S = fresh.vec.copy()
+    for name in ("a_hat", "leak_hat"):
+        a, b = _OFF[name]
+        old = state.vec[a:b]
+        S[a:b] = np.where(np.isfinite(old), old, S[a:b])
+    return ControllerState(S)
+
+
 def initial_state(params: ControllerParams, reading: Reading | None = None) -> ControllerState:
     """A fresh state at rest where the first reading says the arm is, from the prior."""
     S = np.zeros(STATE_SIZE)

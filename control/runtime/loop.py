@@ -114,7 +114,9 @@ class Runtime:
     rate_hz
         Loop rate (default 1 kHz).
     limits
-        Safety limits; defaults derive the workspace box from the RBF grid.
+        Safety limits; the default derives the workspace box from the joint limits.
+    limit_overrides
+        Fields of the limits to change (e.g. a lenient ``max_lateness_s`` in a test).
     on_target
         Called as ``on_target(target (4,), t_s, duration_s)`` whenever the reaching game
         shows a target (the composition root hands it to the simulated patient).
@@ -129,6 +131,7 @@ class Runtime:
         clock: Clock,
         rate_hz: float = 1000.0,
         limits: SafetyLimits | None = None,
+        limit_overrides: dict[str, Any] | None = None,
         on_target: Callable[[np.ndarray, float, float], None] | None = None,
         snapshot_every: int = 10,
         telemetry_capacity: int = 20_000,
@@ -139,7 +142,10 @@ class Runtime:
         self.params = params
         self.clock = clock
         self.period_s = 1.0 / rate_hz
-        self.supervisor = Supervisor(limits or ctl.default_limits(params))
+        limits = limits or ctl.default_limits(params)
+        if limit_overrides:
+            limits = dataclasses.replace(limits, **limit_overrides)
+        self.supervisor = Supervisor(limits)
         self.on_target = on_target
         self.snapshot_every = max(1, snapshot_every)
         self.ring = TelemetryRing(telemetry_capacity)
@@ -162,6 +168,7 @@ class Runtime:
         self._last_reading: Reading | None = None
         self._seq = 0
         self._last_tick_start = 0.0
+        self._restart_estimator = False
 
     # ------------------------------------------------------------------ lifecycle
     def _ensure_rig(self) -> None:
@@ -228,7 +235,6 @@ class Runtime:
         self._late.add(lateness)
         if lateness > 0.5 * self.period_s:
             self._overruns += 1
-        self._drain_mailbox()
 
         trip: Trip | None = None
         try:
@@ -247,11 +253,25 @@ class Runtime:
             trip = self.supervisor.check_timing(lateness, self.period_s)
 
         t_s = self._t_next
-        if self.state is None:
+        sensors_ok = trip is None
+        if self.state is None and sensors_ok:
             self.state = ctl.initial_state(self.params, reading)
+        elif self._restart_estimator and sensors_ok:
+            # After a fault the estimate may hold NaN or a jump: start it again where the
+            # first good reading says the arm is, keeping what was learned.
+            self.state = ctl.restart_estimator(self.state, self.params, reading)
+            self._restart_estimator = False
+        # Commands are applied here, at the tick boundary, once the state exists (an
+        # import before the first tick must land on the estimate of the first reading).
+        self._drain_mailbox()
         active = self.mode is Mode.ACTIVE and trip is None and self.task is not None
-        ref = self._reference(t_s) if active else self._observe_ref()
-        u, self.state = ctl.step(reading, ref, self.state, self.params, self.period_s)
+        if sensors_ok and self.state is not None:
+            ref = self._reference(t_s) if active else self._observe_ref()
+            u, self.state = ctl.step(reading, ref, self.state, self.params, self.period_s)
+        else:  # a reading that tripped never reaches the estimator
+            ref = self._observe_ref()
+            u = safe_command(0, self.rig.info.n_chambers).u_spool_v
+            self._restart_estimator = True
         if active:
             s = self.state
             trip = self.supervisor.check_outputs(
@@ -293,7 +313,7 @@ class Runtime:
 
     def _record(self, t_s: float, u: np.ndarray, ref: Reference) -> None:
         row = self.ring.row()
-        row[_ROW_FROM_STATE] = self.state.vec[_STATE_TO_ROW]
+        row[_ROW_FROM_STATE] = self.state.vec[_STATE_TO_ROW] if self.state is not None else np.nan
         row[_T] = t_s
         row[_X_DES] = ref.x_d
         row[_XD_DES] = ref.xd_d

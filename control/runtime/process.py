@@ -43,8 +43,10 @@ class ProcessRuntime:
     ----------
     spec
         How the child builds its rig and runtime (see :func:`_child_main`): ``rig``
-        ("sim" or "udp://host:port"), ``seed``, ``rate_hz``, ``controller`` options,
-        ``telemetry_capacity``.
+        ("sim" or "udp://host:port"), ``seed``, ``rig_overrides`` (simulated rig),
+        ``rate_hz``, ``controller`` options,
+        ``telemetry_capacity``, ``timing_limits`` (overrides of the supervisor's
+        ``max_lateness_s`` and ``overrun_burst``).
     start_timeout_s
         How long to wait for the child to come up (it compiles or loads numba code).
     """
@@ -162,9 +164,13 @@ def _child_main(spec: dict[str, Any], shm_name: str, rpc, push) -> None:
         capacity = int(spec["telemetry_capacity"])
         clock = WallClock()
         rig_spec = spec.get("rig", "sim")
-        kw = dict(rate_hz=float(spec.get("rate_hz", 1000.0)), telemetry_capacity=capacity)
+        kw: dict[str, Any] = dict(rate_hz=float(spec.get("rate_hz", 1000.0)),
+                                  telemetry_capacity=capacity)
+        if spec.get("timing_limits"):  # e.g. lenient overrun limits for a loaded test box
+            kw["limit_overrides"] = dict(spec["timing_limits"])
         if rig_spec == "sim":
             runtime, _rig = build_sim_runtime(seed=int(spec.get("seed", 0)), clock=clock,
+                                              rig_overrides=spec.get("rig_overrides"),
                                               controller=spec.get("controller"), **kw)
         else:
             from control.rig.udp import UdpRig

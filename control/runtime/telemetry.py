@@ -83,7 +83,9 @@ class TelemetryRing:
         start = end - n
         idx = np.arange(start, end) % self.capacity
         rows = self._rows[idx]  # fancy indexing copies
-        overwritten = self.count - self.capacity - start  # re-read: did the writer lap us?
+        # Re-read the writer's position: rows it reached while we copied are not ours, and
+        # the slot it is filling now (the oldest once the ring has wrapped) never was.
+        overwritten = self.count + 1 - self.capacity - start
         if overwritten > 0:  # the writer lapped us while we copied
             rows = rows[overwritten:]
         return rows

@@ -198,6 +198,12 @@ class ArmConfig:
                                    "control.params.geometry (Q_WORK)", -6.3, 6.3, length=4,
                                    doc="initial pose")
     gravity_m_s2: float = _p(G_M_S2, "m/s^2", "control.params.physical", 0.0, 100.0)
+    table: bool = _p(False, "-", "setup: a therapy table under the hand",
+                     doc="the hand rests on a table when the robot lets go (console setup)")
+    table_below_grid_m: float = _p(0.15, "m", "assumed: just below the grid's lowest layer",
+                                   0.0, 2.0, doc="table surface below the RBF grid centre")
+    table_k_n_m: float = _p(4000.0, "N/m", "assumed (?): a padded surface", 0.0, 1e6)
+    table_c_n_s_m: float = _p(150.0, "N s/m", "assumed (?)", 0.0, 1e5)
     hand_in: tuple[float, ...] = _p(tuple(float(v) for v in _geo.HAND_IN), "in",
                                     "control.params.geometry (HAND_IN)", -50.0, 50.0,
                                     length=3, doc="hand point from q5")

@@ -134,6 +134,11 @@ class SimRig(SimRigBase):
         self.patient.clock_origin_fn = lambda: self._t0 if self._t0 is not None else 0.0
         self._pat = pv["pat"]
         self._pat_live = True
+        # The table (a console setup): the hand rests on it when the robot lets go.
+        self._table_z = (float(geo.RBF_GRID_CENTRE_M[2]) - cfg.arm.table_below_grid_m
+                         if cfg.arm.table else None)
+        self._on_table = False
+        self._table_last_z = 0.0
         self._tick_sub = max(1, round(cfg.integration.tick_s / self.dt_sub_s))
         self._pots = PotSensors(4, cfg.sensor, cfg.rig, self.rng)
         self._accels = AccelSensors(4, cfg.sensor, cfg.rig, cfg.integration.tick_s, self.rng)
@@ -166,10 +171,21 @@ class SimRig(SimRigBase):
             if self._dq_max > relin:
                 self._linearize()
             t = self.t_plant_s
-            if self._pat_live or self.patient.needs_update(t):
+            on_table = False
+            if self._table_z is not None:
+                x_h = self._L_x[:3] + self._L_J[0, 0] @ (self._q - self._L_q)
+                on_table = x_h[2] < self._table_z
+            if self._pat_live or self.patient.needs_update(t) or on_table or self._on_table:
                 self._pat_live = self.patient.needs_update(t)
                 x_h = self._L_x[:3] + self._L_J[0, 0] @ (self._q - self._L_q)
                 self.patient.force_params(t, x_h, self._pat)
+                if on_table:  # the table pushes up on the hand: a padded spring-damper
+                    a = self.config.arm
+                    vz = (x_h[2] - self._table_last_z) / (n * self.dt_sub_s)
+                    self._pat[2] += max(0.0, a.table_k_n_m * (self._table_z - x_h[2])
+                                        - a.table_c_n_s_m * vz)
+                self._table_last_z = x_h[2]
+            self._on_table = on_table
             self._k_buf, m_used, self._dq_max = mech.arm_tick(
                 n, self.dt_sub_s, self._u, self._S, self._delay_buf, self._k_buf,
                 self._n_delay, self._Lb, self._P, self._valve_ch, self.p_supply_pa,

@@ -27,9 +27,10 @@ def test_since_returns_newer_rows_in_order_after_wrapping():
     assert np.allclose(cols["t_s"], np.arange(201, 250) * 0.001)
     assert cols["x_hat"].shape == (49, 4)
     assert cols["p_chamber_pa"].shape == (49, 8)
-    # only the newest `capacity` rows are kept
-    assert ring.latest(1000).shape == (100, ROW_WIDTH)
-    assert ring.latest(1000)[0, 0] == 150 * 0.001
+    # once wrapped, the newest capacity - 1 rows are readable: the slot being written
+    # next is the oldest and is never handed out
+    assert ring.latest(1000).shape == (99, ROW_WIDTH)
+    assert ring.latest(1000)[0, 0] == 151 * 0.001
 
 
 def test_returned_columns_are_copies():
