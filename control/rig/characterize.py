@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm  # imported up front: not between activate() and a command
 
 from control.clock import Clock, SimClock, WallClock
 from control.laws.valve import (
@@ -308,7 +309,6 @@ def sweep_valve_bench(
     -------
     SweepResult
     """
-    from tqdm import tqdm
 
     cfg = config or SweepConfig()
     if rig.info.kind != "valve_bench":
@@ -416,7 +416,7 @@ def _open_rig(spec: str, seed: int) -> tuple[Rig, Clock]:
         host, _, port = spec.removeprefix("udp://").rpartition(":")
         if not host or not port.isdigit():
             raise ValueError(f"expected udp://host:port, got {spec!r}")
-        clock = WallClock()
+        clock = WallClock(spin_s=0.0003)  # a short spin: the host must not hog a core
         return UdpRig(host, int(port), clock=clock), clock
     raise ValueError(f"unknown rig {spec!r} (expected 'sim' or udp://host:port)")
 

@@ -455,7 +455,12 @@ class UdpRig:
         """Check every waiting datagram; keep the newest valid READING. True if one came."""
         st = self.stats
         best: tuple[int, proto.Packet] | None = None
-        for data in (pending or []) + self._recv_all():
+        datagrams = (pending or []) + self._recv_all()
+        # The arrival time is taken after the socket is drained: taken before, a host
+        # preempted in between would see readings "from the future", lower its delay
+        # floor, and then count nearly every later reading as too old.
+        now = max(now, self.clock.now())
+        for data in datagrams:
             try:
                 pkt = proto.unpack(data)
             except proto.ProtocolError as e:
