@@ -68,10 +68,11 @@ def _build_rig(settings: Settings, clock: Clock, seed: int):
 
 #: Timing limits on the simulated rig, s and ticks. A Python loop sharing two cores with
 #: the web server, the 3D scene and other jobs misses 20 ms now and then (measured: p99.9
-#: lateness 18-20 ms at a load average of 6), and the default rule would end the demo in
-#: seconds. The simulated plant integrates a stall exactly and hurts nobody; a real rig
-#: (``udp://``) keeps the supervisor's default 20 ms / 50 ticks.
-SIM_MAX_LATENESS_S = 0.25
+#: lateness 18-40 ms at a load average of 6, single ticks up to 0.25 s with a browser
+#: rendering the scene), and the default rule would end the demo in seconds. The
+#: simulated plant integrates a stall exactly and hurts nobody, so here the rule only
+#: catches a hung loop; a real rig (``udp://``) keeps the supervisor's 20 ms / 50 ticks.
+SIM_MAX_LATENESS_S = 1.0
 SIM_OVERRUN_BURST = 2000
 
 

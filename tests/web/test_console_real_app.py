@@ -1,7 +1,7 @@
-"""The console against the real service: ``server.main.create_app`` with SQLite in a
-temporary directory, the pages mounted by ``web.pages.mount_pages``, the viser scene
-(``web.scene.ArmScene``) embedded, and a scripted runtime (``scripted_runtime``) that
-plays the reaching game in a thread.
+"""The console against the real service on the real runtime: ``server.compose.
+build_services`` with SQLite in a temporary directory, the simulated rig and its
+simulated patient, the 1 kHz ``Runtime`` in its thread on the wall clock, the pages and
+the viser scene (``web.scene.ArmScene``), exactly as ``pneuwrex serve`` wires them.
 
 One flow; each page is checked (and photographed) at 1366 and 768 px: sign in, create
 a patient, plan and start a reaching game, see
@@ -21,7 +21,6 @@ from pathlib import Path
 import pytest
 from browser_helpers import CHROMIUM, SHOTS, check_widths, launch
 from console_stub import ServerThread, free_port
-from scripted_runtime import ScriptedRuntime
 
 pytestmark = [
     pytest.mark.browser,
@@ -33,15 +32,22 @@ pytestmark = [
 playwright_api = pytest.importorskip("playwright.sync_api")
 server_main = pytest.importorskip("server.main", reason="the service (server/main.py) is absent")
 
+from control.runtime.api import Mode  # noqa: E402
 from server import security  # noqa: E402
+from server.compose import build_services  # noqa: E402
 from server.config import Settings  # noqa: E402
 from server.db import make_engine  # noqa: E402
 from server.models import Base, Clinic, User  # noqa: E402
-from web.pages import mount_pages  # noqa: E402
-from web.scene import ArmScene  # noqa: E402
 
 EMAIL = "clinician@example.org"
 PASSWORD = "correct-horse-battery"
+
+
+#: Bound on the controller's first tick (numba compiles it when its cache is cold), s.
+FIRST_TICK_S = 240.0
+#: Bound on the simulated patient's reaches: the first one lifts the vented arm from
+#: where it rests (some 0.6 m below the targets), ms.
+REACH_MS = 45_000
 
 
 def _build(tmp: Path):
@@ -49,13 +55,8 @@ def _build(tmp: Path):
     engine = make_engine(url)
     Base.metadata.create_all(engine)
     engine.dispose()
-    viewer_port = free_port()
-    settings = Settings(database_url=url, viewer_port=viewer_port, map_snapshot_period_s=1.0)
-    runtime = ScriptedRuntime()
-    app = server_main.create_app(settings, runtime)
-    mount_pages(app, viewer_port=viewer_port)
-    scene = ArmScene(runtime, port=viewer_port)
-    return app, runtime, scene
+    settings = Settings(database_url=url, viewer_port=free_port(), map_snapshot_period_s=1.0)
+    return build_services(settings, with_scene=True, seed=0)
 
 
 def _seed_user(app) -> None:
@@ -77,10 +78,11 @@ def _seed_user(app) -> None:
 def test_console_against_the_service() -> None:
     expect = playwright_api.expect
     SHOTS.mkdir(parents=True, exist_ok=True)
-    app, runtime, scene = _build(Path(tempfile.mkdtemp(prefix="pneuwrex-web-")))
-    runtime.run_in_thread()
-    scene.start()
+    services = _build(Path(tempfile.mkdtemp(prefix="pneuwrex-web-")))
+    app, runtime, scene = services.app, services.runtime, services.scene
+    services.start()
     try:
+        assert runtime.wait_for(lambda: runtime.loop_stats().ticks > 0, FIRST_TICK_S)
         with ServerThread(app) as srv, playwright_api.sync_playwright() as p:
             _seed_user(app)  # after the lifespan started the service
             ctx = launch(p)
@@ -129,11 +131,14 @@ def test_console_against_the_service() -> None:
             session_url = page.url
             page.click("#start")
             expect(page.locator("#mode")).to_have_text("active")
-            assert "start_task" in runtime.calls
+            assert runtime.task_spec.kind == "reach_game"
+            # The controller runs on the geometry typed into the form.
+            assert runtime.params.arm.ua_m == 0.29
 
             # Live values and the game's score move.
             page.wait_for_function(
-                "Number(document.getElementById('live-score').textContent) >= 10"
+                "Number(document.getElementById('live-score').textContent) >= 10",
+                timeout=REACH_MS,
             )
             x1 = page.locator("#live-x").inner_text()
             page.wait_for_function(f"document.getElementById('live-x').textContent !== {x1!r}")
@@ -144,7 +149,9 @@ def test_console_against_the_service() -> None:
             )
             frame = page.frame_locator("#viewer")
             expect(frame.locator("canvas").first).to_be_attached(timeout=20_000)
-            assert scene.frames > 0 and scene.handles["target"].visible
+            # The game rests 0.5 s between targets, with no target drawn.
+            assert runtime.wait_for(lambda: scene.handles["target"].visible, 10.0)
+            assert scene.frames > 0
             page.wait_for_timeout(800)  # let the viewer draw before the picture
             # A viewport picture: a full-page one re-renders the WebGL view in software.
             check_widths(page, "real_session_running", stop=True, full_page=False)
@@ -156,11 +163,12 @@ def test_console_against_the_service() -> None:
             page.goto(session_url)
             expect(page.locator("#mode")).to_have_text("active")
             page.wait_for_function(
-                "Number(document.getElementById('live-score').textContent) >= 30"
+                "Number(document.getElementById('live-score').textContent) >= 30",
+                timeout=REACH_MS,
             )
             page.click("#estop")
             expect(page.locator("#mode")).to_have_text("estopped")
-            assert "estop" in runtime.calls
+            assert runtime.mode is Mode.ESTOPPED
             alarm = page.locator("#alarms .alarm").first
             expect(alarm).to_contain_text("estop")
             alarm.get_by_role("button", name="Acknowledge").click()
@@ -177,7 +185,8 @@ def test_console_against_the_service() -> None:
             row.get_by_role("link", name="Review").click()
             page.wait_for_url("**/review")
             trials = page.locator("#trials tbody tr")
-            expect(trials.first).to_contain_text("yes")
+            # The first target may time out while the arm lifts; later ones are reached.
+            expect(trials.filter(has_text="yes").first).to_be_visible()
             assert trials.count() >= 2
             expect(page.locator("#summary")).to_contain_text("Success rate")
             expect(page.locator("#trial-no")).to_have_text("0")
@@ -189,6 +198,12 @@ def test_console_against_the_service() -> None:
             assert errors == []
             assert foreign == [], f"fetched from elsewhere: {foreign}"
             ctx.close()
+    except Exception:
+        # What the runtime did, for a failure that the browser alone does not explain.
+        print("runtime events:", [(round(e.t_s, 3), e.kind, e.data.get("rule", ""))
+                                  for e in runtime.events_since(0)
+                                  if not e.kind.startswith("target_")])
+        print("loop:", runtime.loop_stats())
+        raise
     finally:
-        scene.stop()
-        runtime.close()
+        services.stop()
