@@ -111,7 +111,12 @@ def test_console_against_the_service() -> None:
             check_widths(page, "real_patients", stop=False)
 
             page.fill("#new-code", "P-100")
-            page.fill("#new-upper_arm_length_m", "0.29")
+            # The simulated patient's own measurements (11 in, 6 in, 40 N) to the form's
+            # step. With the form's defaults (0.10 m, 30 N) the controller runs on a
+            # geometry 5 cm off, and one run of five tripped on overpressure 21 s in.
+            page.fill("#new-upper_arm_length_m", "0.28")
+            page.fill("#new-shoulder_offset_m", "0.15")
+            page.fill("#new-arm_weight_n", "40")
             page.click("#create button[type=submit]")
             page.wait_for_url(re.compile(r".*/patients/\d+$"))
             expect(page.locator("#title")).to_have_text("Patient P-100")
@@ -133,7 +138,7 @@ def test_console_against_the_service() -> None:
             expect(page.locator("#mode")).to_have_text("active")
             assert runtime.task_spec.kind == "reach_game"
             # The controller runs on the geometry typed into the form.
-            assert runtime.params.arm.ua_m == 0.29
+            assert (runtime.params.arm.ua_m, runtime.params.arm.v_m) == (0.28, 0.15)
 
             # Live values and the game's score move.
             page.wait_for_function(
