@@ -62,8 +62,7 @@ def main(args: argparse.Namespace) -> int:
     services = build_services(settings, with_scene=not args.no_scene)
     print("==> starting the controller (the first run compiles it: a minute or two)")
     services.runtime.start()
-    if not services.runtime.wait_for(lambda: services.runtime.loop_stats().ticks > 0,
-                                     timeout_s=STARTUP_TIMEOUT_S):
+    if not _wait(lambda: services.runtime.snapshot().tick > 0, STARTUP_TIMEOUT_S):
         print(f"pneuwrex serve: the controller did not tick within {STARTUP_TIMEOUT_S:.0f} s",
               file=sys.stderr)
         services.stop()
@@ -78,6 +77,17 @@ def main(args: argparse.Namespace) -> int:
     finally:
         services.stop()
     return 0
+
+
+def _wait(predicate, timeout_s: float) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
 
 
 def _ensure_sqlite_folder(url: str) -> None:

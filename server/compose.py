@@ -33,8 +33,8 @@ class Services:
     """Everything ``pneuwrex serve`` runs, with one start and one stop."""
 
     settings: Settings
-    runtime: Runtime
-    rig: Any
+    runtime: Any  #: a Runtime, or a ProcessRuntime with the same facade
+    rig: Any  #: the rig, when it lives in this process
     app: FastAPI
     scene: Any | None
 
@@ -55,11 +55,14 @@ class Services:
 #: effort toward each target the game shows) with a gravity weakness at half strength,
 #: so the learned impairment map has something to find.
 SIM_PATIENT = {"effort": "reach", "impairment": "gravity", "strength": 0.5}
+#: The simulated rig of the console: that patient, and a table under the hand so the
+#: arm rests where the RBF grid can lift it whenever the robot vents.
+SIM_RIG = {"patient": dict(SIM_PATIENT), "arm": {"table": True}}
 
 
 def _build_rig(settings: Settings, clock: Clock, seed: int):
     if settings.rig == "sim":
-        return build_sim_rig(clock, "arm", {"patient": dict(SIM_PATIENT)}, seed)
+        return build_sim_rig(clock, "arm", SIM_RIG, seed)
     from control.rig.udp import UdpRig
 
     host, _, port = settings.rig[len("udp://") :].rpartition(":")
@@ -184,7 +187,12 @@ class ConsoleRuntime:
 
 
 def build_services(
-    settings: Settings, *, with_scene: bool = True, seed: int = 0, clock: Clock | None = None
+    settings: Settings,
+    *,
+    with_scene: bool = True,
+    seed: int = 0,
+    clock: Clock | None = None,
+    process: bool | None = None,
 ) -> Services:
     """Build the rig (simulated or UDP), the runtime, the app with its pages, the scene.
 
@@ -192,20 +200,40 @@ def build_services(
     hands every target it shows to the patient model. Until a session names its
     patient (``Runtime.set_patient`` on ``POST /runtime/start``), the controller runs on
     the simulated patient's geometry and arm weight (default geometry on a UDP rig).
+
+    On the wall clock the loop runs in a process of its own (``settings.loop_process``,
+    :class:`control.runtime.process.ProcessRuntime`): beside the web server and the
+    scene in one interpreter it would be late for a third of its ticks. With a given
+    ``clock`` (tests on a simulated clock) it runs in this process.
     """
     from web.pages import mount_pages
 
-    clock = clock or WallClock()
-    rig = _build_rig(settings, clock, seed)
-    on_target = None
-    patient = None
-    if settings.rig == "sim":
-        on_target = rig.patient.set_intent_target_callback()
-        patient = {**rig.patient_geometry(), "arm_weight_n": rig.config.patient.arm_weight_n}
-    limits = None
-    if settings.rig == "sim":
-        limits = _sim_limits(rig.info.kind, patient)
-    runtime = build_runtime(rig, clock, patient=patient, on_target=on_target, limits=limits)
+    if process is None:
+        process = clock is None and settings.loop_process
+    rig = None
+    if process:
+        from control.runtime.process import ProcessRuntime
+
+        spec: dict[str, Any] = {"rig": settings.rig, "seed": seed}
+        if settings.rig == "sim":
+            spec["rig_overrides"] = SIM_RIG
+            spec["timing_limits"] = {"max_lateness_s": SIM_MAX_LATENESS_S,
+                                     "overrun_burst": SIM_OVERRUN_BURST}
+        runtime: Any = ProcessRuntime(spec, start_timeout_s=600.0)
+    else:
+        clock = clock or WallClock()
+        rig = _build_rig(settings, clock, seed)
+        on_target = None
+        patient = None
+        if settings.rig == "sim":
+            on_target = rig.patient.set_intent_target_callback()
+            patient = {**rig.patient_geometry(),
+                       "arm_weight_n": rig.config.patient.arm_weight_n}
+        limits = None
+        if settings.rig == "sim":
+            limits = _sim_limits(rig.info.kind, patient)
+        runtime = build_runtime(rig, clock, patient=patient, on_target=on_target,
+                                limits=limits)
     app = create_app(settings, ConsoleRuntime(runtime))
     mount_pages(app, viewer_port=settings.viewer_port)
     scene = None

@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     api_port: int = Field(8000, ge=1, le=65535)
     viewer_port: int = Field(8080, ge=1, le=65535)
     rig: str = Field("sim", description="'sim' or 'udp://host:port'")
+    loop_process: bool = Field(
+        True, description="run the 1 kHz loop in a process of its own (docs/architecture.md)"
+    )
     secret_key: str = DEFAULT_SECRET_KEY
     token_lifetime_s: float = Field(8 * 3600.0, gt=0.0, description="access token lifetime")
     max_body_bytes: int = Field(1 << 20, gt=0, description="larger request bodies get 413")

@@ -189,6 +189,13 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
             dur = max(p.force_s / 2, 20.0 / f) if f >= 10 else p.force_s
             jobs.append((f"fig13_{f:g}hz", base.replace(task={"frequency_hz": f},
                                                        run={"duration_s": dur}), True))
+    # The trade-off of f_0 (eq. 13): a chamber exhausts only as fast as its pressure
+    # above atmosphere drives it, so the fast sines are also run with a higher floor.
+    for f in (20.0, 40.0):
+        if f in p.fig13_hz:
+            jobs.append((f"fig13_{f:g}hz_p0_50kpa", base.replace(
+                task={"frequency_hz": f}, run={"duration_s": max(p.force_s / 2, 20.0 / f)},
+                controller={"p0_margin_kpa": 50.0}), True))
     base = _base("fig14_position_sine").replace(run={"duration_s": p.sine_s})
     for f in p.sine_hz:
         jobs.append((f"fig14_{f:g}hz", base.replace(task={"frequency_hz": f}), True))
@@ -327,6 +334,18 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
             paper = ("50 N p-p tracked: amplitude ratio 0.8-1.2, phase lag <= 45 deg"
                      if f <= 20 else "(our goal, beyond the paper's 20 Hz) same bounds")
             claims.append(Claim(f"Fig. 13, {f:g} Hz", paper,
+                                f"ratio {m['amplitude_ratio']:.2f}, lag "
+                                f"{m['phase_lag_deg']:.1f} deg, RMS error "
+                                f"{m['rms_force_error_n']:.2f} N", bool(ok)))
+        for f in (20.0, 40.0):
+            r = R.get(f"fig13_{f:g}hz_p0_50kpa")
+            if r is None:
+                continue
+            m = r.metrics
+            ok = 0.8 <= m["amplitude_ratio"] <= 1.2 and m["phase_lag_deg"] <= 45.0
+            claims.append(Claim(f"Fig. 13, {f:g} Hz, f_0 at 50 kPa",
+                                "the same bounds with chambers kept 50 kPa above "
+                                "atmosphere (the default is 10 kPa)",
                                 f"ratio {m['amplitude_ratio']:.2f}, lag "
                                 f"{m['phase_lag_deg']:.1f} deg, RMS error "
                                 f"{m['rms_force_error_n']:.2f} N", bool(ok)))

@@ -133,6 +133,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           0.0, 1e4),
         "gamma": Key("float", None, "adaptation rate Gamma^-1 of eq. (5) on x, y, z",
                      "N/(m s^-1 s)", 0.0, 1e7),
+        "p0_margin_kpa": Key("float", None, "least chamber pressure above atmosphere, the "
+                             "f_0 of eq. (13) (default: the controller's)", "kPa", 0.0, 500.0),
     },
     "task": {
         "kind": Key("str", "position_sine", "what the run does", choices=TASK_KINDS),
@@ -391,7 +393,10 @@ GAIN_KEYS: dict[str, tuple[str, int]] = {
     "lambda_1_s": ("Lambda", 3),
     "gamma": ("Gamma_inv", 3),
     "forgetting_s": ("tau_f_s", 0),
+    "p0_margin_kpa": ("p_0_margin_pa", 0),
 }
+#: Scenario units -> the controller's SI units, for the keys that differ.
+_GAIN_SCALE = {"p0_margin_kpa": 1e3}
 
 
 def controller_options(s: Scenario) -> dict[str, Any]:
@@ -417,7 +422,7 @@ def controller_options(s: Scenario) -> dict[str, Any]:
         for key, value in set_gains.items():
             fname, n = GAIN_KEYS[key]
             if n == 0:
-                gains[fname] = float(value)
+                gains[fname] = float(value) * _GAIN_SCALE.get(key, 1.0)
             else:
                 vec = [float(v) for v in getattr(base, fname)]
                 vec[:n] = [float(value)] * n

@@ -141,11 +141,13 @@ class ControllerGains:
     # ---- chamber forces, eq. (13) -----------------------------------------------------
     #: Margin of the minimum chamber pressure over atmosphere, Pa. f_0 = (P_ATM_PA +
     #: p_0_margin_pa) * a_B per cylinder (:meth:`f_0_n`): "slightly greater than the force
-    #: of atmospheric pressure". A chamber can only exhaust as fast as its pressure
-    #: above atmosphere drives air out: at 10 kPa the simulated bench's exhaust flow
-    #: caps a 50 N peak-to-peak force at about 0.75 of its amplitude at 20 Hz; 50 kPa
-    #: tracks it (ratio 1.02) while chambers stay below a tenth of the 690 kPa supply.
-    p_0_margin_pa: float = 50_000.0
+    #: of atmospheric pressure". 10 kPa keeps both chambers above atmosphere (so each can
+    #: still exhaust) while keeping pressures, friction and air use low. The trade-off,
+    #: measured on the simulated bench: a chamber exhausts only as fast as its pressure
+    #: above atmosphere drives air out, so at 10 kPa a 50 N peak-to-peak force reaches
+    #: only 0.75 of its amplitude at 20 Hz (50 kPa: 1.02), while the smoothing of
+    #: eq. (13) matters near zero force only when the floor is this low.
+    p_0_margin_pa: float = 10_000.0
     #: Smoothing constant delta of eq. (13), 1/N. At zero force each chamber carries an
     #: extra 1 / (2 delta) = 10 N, decaying over 1 / delta = 20 N of net force.
     delta_smooth: float = 0.05

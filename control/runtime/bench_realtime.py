@@ -86,7 +86,8 @@ def realtime_bench(seconds: float = 60.0) -> dict[str, object]:
     out: dict[str, object] = {"seconds_per_phase": seconds}
     out["bare_idle"] = bare_loop(seconds)
     out["runtime_idle"] = runtime_loop(seconds)
-    out["runtime_serving"] = runtime_serving(seconds)
+    out["runtime_serving_thread"] = runtime_serving(seconds, process=False)
+    out["runtime_serving_process"] = runtime_serving(seconds, process=True)
     hog = _cpu_hog()
     try:
         out["bare_loaded"] = bare_loop(seconds)
@@ -94,7 +95,8 @@ def realtime_bench(seconds: float = 60.0) -> dict[str, object]:
     finally:
         hog.kill()
         hog.wait()
-    for phase, bare_phase in (("idle", "idle"), ("loaded", "loaded"), ("serving", "idle")):
+    for phase, bare_phase in (("idle", "idle"), ("loaded", "loaded"),
+                              ("serving_thread", "idle"), ("serving_process", "idle")):
         bare = out[f"bare_{bare_phase}"]["late_over_0_5ms_pct"]
         ours = out[f"runtime_{phase}"]["late_over_0_5ms_pct"]
         out[f"late_ratio_{phase}"] = ours / bare if bare > 0 else None
@@ -130,12 +132,13 @@ asyncio.run(main())
 """
 
 
-def runtime_serving(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
+def runtime_serving(seconds: float, process: bool, rate_hz: float = 1000.0) -> dict[str, float]:
     """The loop beside the service (HTTP requests, a 30 Hz WebSocket) and the 3D scene.
 
-    Everything the console runs shares this interpreter: the loop thread, uvicorn's
-    event loop answering a client process (~100 requests/s plus the live socket) and
-    viser updating its scene at 30 Hz.
+    uvicorn answers a client process (~100 requests/s plus the live socket) and viser
+    updates its scene at 30 Hz. With ``process=False`` the loop is a thread of that same
+    interpreter; with ``process=True`` it runs in its own process, as ``pneuwrex serve``
+    runs it, and its lateness comes from the loop's own statistics.
     """
     import socket
     import tempfile
@@ -160,17 +163,19 @@ def runtime_serving(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]
         settings = get_settings(database_url=url, api_port=api_port, viewer_port=viewer_port)
         upgrade(url)
         create_first_admin(url, "bench@pneuwrex.local", "bench-password-1", clinic="Bench")
-        services = build_services(settings, with_scene=True, seed=3)
+        services = build_services(settings, with_scene=True, seed=3, process=process)
         runtime = services.runtime
         lates: list[float] = []
-        tick = runtime.tick
+        if not process:
+            tick = runtime.tick
 
-        def timed_tick() -> None:
-            t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
-            tick()
-            lates.append(runtime._last_tick_start - t_due)
+            def timed_tick() -> None:
+                t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
+                tick()
+                lates.append(runtime._last_tick_start - t_due)
 
-        runtime.tick = timed_tick  # type: ignore[method-assign]
+            runtime.warm_up()
+            runtime.tick = timed_tick  # type: ignore[method-assign]
         server = uvicorn.Server(uvicorn.Config(services.app, host="127.0.0.1", port=api_port,
                                                log_level="warning"))
         web = threading.Thread(target=server.run, daemon=True)
@@ -178,8 +183,8 @@ def runtime_serving(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]
         while not server.started:
             time.sleep(0.05)
         runtime.start_task(TaskSpec("reach_game", {}))
-        runtime.warm_up()
         services.start()
+        stats0 = runtime.snapshot().loop
         load = subprocess.Popen(
             [sys.executable, "-c", _LOAD_SCRIPT, f"http://127.0.0.1:{api_port}",
              "bench@pneuwrex.local", "bench-password-1", str(seconds)],
@@ -188,10 +193,24 @@ def runtime_serving(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]
         out_text, err_text = load.communicate(timeout=seconds + 60)
         if load.returncode:
             print(err_text, file=sys.stderr)
+        stats1 = runtime.snapshot().loop
         services.stop()
         server.should_exit = True
         web.join(10)
-    out = _summary(np.asarray(lates[200:]), 1.0 / rate_hz)
+    if process:  # the loop's own histogram (log bins: percentiles to within 6 %)
+        ticks = stats1.ticks - stats0.ticks
+        late = stats1.overruns - stats0.overruns
+        out = {
+            "ticks": ticks,
+            "late_p50_ms": stats1.late_p50_s * 1e3,
+            "late_p99_ms": stats1.late_p99_s * 1e3,
+            "late_p999_ms": stats1.late_p999_s * 1e3,
+            "late_over_0_5ms_pct": 100.0 * late / max(ticks, 1),
+            "overruns": late,
+            "longest_tick_ms": stats1.longest_tick_s * 1e3,
+        }
+    else:
+        out = _summary(np.asarray(lates[200:]), 1.0 / rate_hz)
     try:
         import json
 
