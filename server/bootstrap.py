@@ -75,9 +75,11 @@ def create_first_admin(
                     clinic_id=user.clinic_id,
                     code="DEMO-01",
                     affected_side="right",
-                    upper_arm_length_m=0.30,
-                    shoulder_offset_m=0.12,
-                    arm_weight_n=35.0,
+                    # the simulated patient's own measurements (11 in, 6 in, 40 N), so the
+                    # controller's geometry matches the plant on the demo rig
+                    upper_arm_length_m=0.2794,
+                    shoulder_offset_m=0.1524,
+                    arm_weight_n=40.0,
                     notes="demo patient for the simulated rig",
                 )
                 db.add(p)

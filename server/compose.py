@@ -22,8 +22,8 @@ from control.runtime.loop import Runtime
 from server.config import Settings
 from server.main import create_app
 
-__all__ = ["SIM_PATIENT", "ConsoleRuntime", "Services", "build_services", "console_task",
-           "game_targets"]
+__all__ = ["SIM_PATIENT", "ConsoleRuntime", "Services", "build_services", "console_gains",
+           "console_task", "game_targets"]
 
 log = logging.getLogger("pneuwrex.compose")
 
@@ -131,7 +131,34 @@ def game_targets(target_set: str, reach_range_m: float, n_targets: int) -> list[
     return _out_and_back(pts, n_targets)
 
 
-#: Console options the runtime's tasks do not take yet: dropped with a warning.
+def console_gains(options: dict[str, Any]) -> dict[str, Any]:
+    """Controller gain changes from the console's assistance and forgetting options.
+
+    ``assistance: {kp_scale, kd_scale}`` multiply the default K_P and K_D on x, y, z;
+    ``forgetting`` is a rate in 1/s, the inverse of the forgetting time constant of
+    Wolbrecht et al. (2008) (0 turns forgetting off).
+    """
+    from control.params.gains import ControllerGains
+
+    base = ControllerGains()
+    changes: dict[str, Any] = {}
+    assist = options.get("assistance") or {}
+    for key, field in (("kp_scale", "K_P"), ("kd_scale", "K_D")):
+        if assist.get(key) is not None:
+            scale = float(assist[key])
+            if not 0.0 < scale <= 5.0:
+                raise ValueError(f"assistance {key} must be within (0, 5], not {scale}")
+            vec = list(getattr(base, field))
+            changes[field] = tuple(v * scale for v in vec[:3]) + tuple(vec[3:])
+    if options.get("forgetting") is not None:
+        rate = float(options["forgetting"])
+        if rate < 0.0:
+            raise ValueError(f"forgetting must be >= 0 1/s, not {rate}")
+        changes["tau_f_s"] = 1.0 / rate if rate > 0.0 else 0.0
+    return changes
+
+
+#: Console options that are controller gains, not task options (see console_gains).
 _NOT_APPLIED = ("assistance", "forgetting")
 
 
@@ -139,12 +166,14 @@ def console_task(spec: TaskSpec) -> TaskSpec:
     """The console's task options (docs/console.md) as the runtime's task takes them.
 
     The console plans a game by range, count, target set and time per target; the
-    runtime's ``reach_game`` takes a target list and a timeout. Options the runtime does
-    not have (the assistance scales, the forgetting rate; ``duration_s`` of a trajectory
-    task) are logged and dropped rather than refused, so a console session runs.
+    runtime's ``reach_game`` takes a target list and a timeout. The assistance scales and
+    the forgetting rate are gains (:func:`console_gains`); ``duration_s`` of a
+    trajectory task is logged and dropped (the runtime's trajectories run until stopped).
     """
     o = dict(spec.options)
-    dropped = [k for k in _NOT_APPLIED if o.pop(k, None) is not None]
+    for k in _NOT_APPLIED:
+        o.pop(k, None)
+    dropped: list[str] = []
     if spec.kind == "reach_game":
         if "targets" not in o and {"reach_range_m", "n_targets", "target_set"} & set(o):
             o["targets"] = game_targets(
@@ -179,7 +208,14 @@ class ConsoleRuntime:
         self._runtime = runtime
 
     def start_task(self, task: TaskSpec) -> None:
-        """Start ``task`` with its options translated by :func:`console_task`."""
+        """Start ``task``: its gains first (:func:`console_gains`), then the task itself.
+
+        Both go through the loop's mailbox in that order, so the task's first tick
+        already runs on its gains.
+        """
+        gains = console_gains(dict(task.options))
+        if gains:
+            self._runtime.set_params(gains)
         self._runtime.start_task(console_task(task))
 
     def __getattr__(self, name: str) -> Any:

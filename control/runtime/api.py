@@ -143,6 +143,10 @@ class RuntimeFacade(Protocol):
         """Change controller parameters at the next tick boundary."""
         ...
 
+    def set_patient(self, patient: dict[str, Any]) -> None:
+        """Run the controller on this patient's geometry and prior from the next tick."""
+        ...
+
     def snapshot(self) -> Snapshot:
         """The newest immutable snapshot."""
         ...

@@ -1,8 +1,10 @@
-"""Short versions of the arm experiments (Figs. 10, 11, 14, 15, compliance), on the claims.
+"""Short versions of the arm experiments (Figs. 10, 11, 14, compliance), on the claims.
 
 The thresholds are the paper's (issue 5, "Must show"); the runs are shorter than the
-paper's so the suite stays fast. A claim the controller does not meet yet is marked
-xfail with what was measured (see docs/reproduction.md), never loosened.
+paper's so the suite stays fast. A claim the controller does not meet yet is a strict
+xfail with what was measured (see docs/reproduction.md), never loosened: the day it
+holds, the suite says so. Fig. 15 needs the paper's 90 s of large moves and is judged
+by ``pneuwrex reproduce`` only.
 """
 
 import pytest
@@ -29,7 +31,7 @@ def test_fig10_kalman_less_noisy_and_less_delayed_than_butterworth():
 
 
 @pytest.mark.xfail(reason="measured effort ratio 0.88 (302 vs 341 V/s in the full run)",
-                   strict=False)
+                   strict=True)
 def test_fig11_kalman_effort_at_most_half_of_butterworth():
     base = {"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 1.0},
             "run": {"duration_s": 8.0}}
@@ -39,26 +41,13 @@ def test_fig11_kalman_effort_at_most_half_of_butterworth():
 
 
 @pytest.mark.xfail(reason="last/first ratio 0.41 at 2 Hz in the full 90 s run (3.6 vs 8.7 mm)",
-                   strict=False)
+                   strict=True)
 def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz():
     m = _run({"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 2.0},
               "run": {"duration_s": 20.0}})
     assert m["supervisor_trips"] == 0
     assert m["rms_error_last_m"] <= m["rms_error_first_m"] / 3
     assert m["rms_error_last_m"] <= 0.005
-
-
-@pytest.mark.xfail(run=False, reason="needs the paper's 90 s: at 40 s the last-20-s error is "
-                   "12.8 mm; pneuwrex reproduce measures 9.9 mm at 90 s, 0.72 of the first 20 s "
-                   "(not half); large motions run the plant at 1-4x real time, too slow "
-                   "for the suite")
-def test_fig15_min_jerk_without_the_arm_under_1_cm():
-    m = _run({"task": {"kind": "min_jerk", "from_m": -0.2, "to_m": 0.2,
-                       "peak_speed_m_s": 0.148},
-              "patient": {"attached": False}, "run": {"duration_s": 40.0}})
-    assert m["supervisor_trips"] == 0
-    assert m["rms_error_last_m"] <= 0.01
-    assert m["rms_error_last_m"] <= 0.5 * m["rms_error_first_m"]
 
 
 def test_compliance_push_of_the_arm_weight_moves_the_hand_about_37_cm():

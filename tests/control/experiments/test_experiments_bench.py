@@ -32,7 +32,7 @@ def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
 @pytest.mark.parametrize(
     "f_hz",
     [1.0, 4.0, 10.0, pytest.param(20.0, marks=pytest.mark.xfail(
-        reason="measured amplitude ratio 0.75 (lag 28 deg) at 20 Hz", strict=False))],
+        reason="measured amplitude ratio 0.75 (lag 28 deg) at 20 Hz", strict=True))],
 )
 def test_fig13_force_tracked_within_the_paper_bounds(f_hz):
     m = _force_sine(f_hz, True, seconds=max(1.0, min(2.0, 30.0 / f_hz)))
@@ -57,6 +57,6 @@ def test_leakage_adaptation_removes_the_bias_the_controller_sees():
 
 
 @pytest.mark.xfail(reason="the true rod force keeps a 2.6 N bias (pressure-sensor offsets "
-                   "the leakage law cannot see)", strict=False)
+                   "the leakage law cannot see)", strict=True)
 def test_leakage_adaptation_true_force_error_at_most_half_a_newton():
     assert _hold(True)["mean_force_error_n"] <= 0.5
