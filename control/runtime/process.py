@@ -127,6 +127,19 @@ class ProcessRuntime:
     def start_task(self, task: TaskSpec) -> None:
         self._call("start_task", task)
 
+    def loop_stats(self):
+        """The loop's timing, as of the newest snapshot."""
+        return self._snapshot.loop
+
+    def wait_for(self, predicate, timeout_s: float = 5.0) -> bool:
+        """Poll until ``predicate()`` holds (tests and scripts)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.005)
+        return predicate()
+
     def close(self, timeout_s: float = 5.0) -> None:
         """Stop the loop (the rig goes to its safe state) and end the child process."""
         if self._closed:

@@ -56,7 +56,9 @@ def _build(tmp: Path):
     Base.metadata.create_all(engine)
     engine.dispose()
     settings = Settings(database_url=url, viewer_port=free_port(), map_snapshot_period_s=1.0)
-    return build_services(settings, with_scene=True, seed=0)
+    # The loop runs in this process (a wall-clock thread) so the test can look at what the
+    # controller was given; tests/server/test_serve_process.py covers the loop process.
+    return build_services(settings, with_scene=True, seed=0, process=False)
 
 
 def _seed_user(app) -> None:
