@@ -279,3 +279,37 @@ def format_report(result: dict[str, Any]) -> str:
             f"{name:<18}{r['p50_ms']:>10.2f}{r['p99_ms']:>10.2f}{r['throughput_rps']:>10.0f}"
         )
     return "\n".join(lines)
+
+
+def run_api_benches(n_patients: int = 1000, sessions_each: int = 20) -> dict[str, Any]:
+    """``pneuwrex bench --api``: the same queries on SQLite and on PostgreSQL.
+
+    SQLite in a temporary file; PostgreSQL in a scratch database created from ``test``
+    on 127.0.0.1:5432 (skipped, with the reason, when the server cannot be reached).
+    """
+    import tempfile
+    import uuid
+
+    from sqlalchemy import create_engine, text
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        out["sqlite"] = run_api_bench(f"sqlite:///{tmp}/bench.db", n_patients, sessions_each)
+    admin_url = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+    name = f"pneuwrex_bench_{uuid.uuid4().hex[:8]}"
+    try:
+        admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+        with admin.connect() as conn:
+            conn.execute(text(f'CREATE DATABASE "{name}"'))
+    except Exception as exc:  # no server: say so instead of failing the whole bench
+        out["postgresql"] = {"skipped": f"PostgreSQL unreachable: {exc.__class__.__name__}"}
+        return out
+    try:
+        out["postgresql"] = run_api_bench(
+            f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}", n_patients, sessions_each
+        )
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+    return out

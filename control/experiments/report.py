@@ -210,6 +210,10 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
     jobs.append(("compliance_push", _base("compliance_push"), False))
     jobs.append(("impairment_map",
                  _base("impairment_map").replace(run={"duration_s": p.reach_s}), False))
+    # The same patient starting from the device's own map alone: the arm-weight prior
+    # (not in the paper) adds support the adaptation must first unlearn.
+    jobs.append(("impairment_map_device_prior", _base("impairment_map").replace(
+        run={"duration_s": p.reach_s}, controller={"prior": "device"}), False))
     jobs.append(("zero_force",
                  _base("zero_force").replace(run={"duration_s": p.zero_force_s}), False))
     if p.harsh:
@@ -449,6 +453,17 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
                             f"deficit range {m['deficit_range_n']:.1f} N; "
                             f"{m['targets_reached']}/{m['targets_shown']} targets{_trips(m)}",
                             bool(m["map_correlation"] >= 0.8)))
+        r = R.get("impairment_map_device_prior")
+        if r is not None:
+            m = r.metrics
+            claims.append(Claim("Impairment map, device prior only",
+                                "the same, a_hat starting from the device's own map "
+                                "(no arm-weight prior)",
+                                f"correlation {m['map_correlation']:.2f}, RMSE "
+                                f"{m['map_rmse_n']:.1f} N over {m['map_centres']} centres; "
+                                f"{m['targets_reached']}/{m['targets_shown']} "
+                                f"targets{_trips(m)}",
+                                bool(m["map_correlation"] >= 0.8)))
 
     def exp_zero_force() -> None:
         r = R.get("zero_force")

@@ -135,6 +135,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "N/(m s^-1 s)", 0.0, 1e7),
         "p0_margin_kpa": Key("float", None, "least chamber pressure above atmosphere, the "
                              "f_0 of eq. (13) (default: the controller's)", "kPa", 0.0, 500.0),
+        "prior": Key("str", "device+arm", "where a_hat starts: the device's calibration plus "
+                     "the arm weight, the device's alone, or zero (the paper)",
+                     choices=("device+arm", "device", "none")),
     },
     "task": {
         "kind": Key("str", "position_sine", "what the run does", choices=TASK_KINDS),
@@ -412,6 +415,7 @@ def controller_options(s: Scenario) -> dict[str, Any]:
         "adaptation": c["adaptation"],
         "leak_adaptation": c["leak_adaptation"],
         "valve_map": s.rig["valve_map"],
+        "prior": c["prior"],
     }
     set_gains = {k: c[k] for k in GAIN_KEYS if c[k] is not None}
     if set_gains:
