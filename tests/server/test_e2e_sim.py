@@ -185,10 +185,12 @@ def test_two_sessions_store_trials_and_warm_start(e2e) -> None:
     sid2, t2, _ = _session(client, h, services, pid)
     s2 = client.get(f"{API}/sessions/{sid2}", headers=h).json()
     assert s2["controller_params"]["warm_start_map_id"] is not None
-    # At the tick boundary: this patient's parameters, then the map, then the game.
+    # At the tick boundary: this patient's parameters, then the map, then the session's
+    # gains (the console's assistance and forgetting), then the game.
     kinds2 = [e.kind for e in runtime.events_since(0)]
     last = len(kinds2) - 1 - kinds2[::-1].index("task_started")
-    assert kinds2[last - 2 : last] == ["patient", "learned_imported"]
+    before = [k for k in kinds2[last - 3 : last] if k != "params"]
+    assert before[-2:] == ["patient", "learned_imported"]
     _run(services, WINDOW_S)
     rms2 = _tracking_rms_m(runtime, t2, WINDOW_S)
     assert rms2 < rms1, (rms1, rms2)
