@@ -31,6 +31,7 @@ import numpy as np
 import viser
 
 from control.laws import kinematics
+from control.laws.position import RBF_CENTRES_M
 from control.params import geometry as geo
 from control.runtime.api import RuntimeFacade, Snapshot
 
@@ -137,7 +138,7 @@ def diverging_rgb(v: np.ndarray) -> np.ndarray:
 
 def learned_force_field(
     a_hat: np.ndarray,
-    centres_m: np.ndarray = geo.RBF_CENTRES_M,
+    centres_m: np.ndarray = RBF_CENTRES_M,
     sigma_m: float = geo.RBF_SIGMA_M,
 ) -> np.ndarray:
     """Eqs. (27)-(29): the learned force ``Y(mu_n) a_hat`` at every RBF centre, (N, 3), N.
@@ -493,12 +494,12 @@ class ArmScene:
         if a_hat is None:
             return None
         a_hat = np.asarray(a_hat, dtype=np.float64).ravel()
-        if a_hat.size != 3 * geo.RBF_CENTRES_M.shape[0]:
+        if a_hat.size != 3 * RBF_CENTRES_M.shape[0]:
             return None
         if self._last_a_hat is not None and np.array_equal(a_hat, self._last_a_hat):
             return None
         self._last_a_hat = a_hat
-        return geo.RBF_CENTRES_M, learned_force_field(a_hat)
+        return RBF_CENTRES_M, learned_force_field(a_hat)
 
     def _draw_map(self, centres_m: np.ndarray, force_n: np.ndarray) -> None:
         h = self.handles["map"]

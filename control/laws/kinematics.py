@@ -42,6 +42,7 @@ import math
 import numba
 import numpy as np
 
+from control.laws.position import RBF_CENTRES_M
 from control.params import geometry as geo
 
 __all__ = [
@@ -756,7 +757,7 @@ def workspace_report(g: np.ndarray | None = None) -> dict[str, np.ndarray]:
     chamber that holds ``f_hold`` with the other chamber vented), ``reachable`` (bool).
     """
     g = geo.DEFAULT_ARM.packed() if g is None else g
-    C = geo.RBF_CENTRES_M
+    C = RBF_CENTRES_M
     n = C.shape[0]
     out = {
         "q": np.zeros((n, 4)), "score": np.zeros(n), "cond_je": np.zeros(n),
@@ -797,7 +798,7 @@ def plot_arm(path: str, g: np.ndarray | None = None) -> None:
         ("top view (x right, y forward)", "side view (y, z up)"),
         strict=True,
     ):
-        c = geo.RBF_CENTRES_M
+        c = RBF_CENTRES_M
         ok = r["reachable"]
         ax.scatter(c[ok, i], c[ok, j], s=8, c="tab:green", label="RBF centre, reachable")
         ax.scatter(c[~ok, i], c[~ok, j], s=8, c="tab:red", marker="x", label="not reachable")

@@ -21,8 +21,11 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
+from control.params import geometry as _geo
+
 __all__ = [
     "N_ADAPTIVE_AXES",
+    "RBF_CENTRES_M",
     "RBF_GRID_SHAPE",
     "adapt_weights",
     "bench_cases",
@@ -66,6 +69,10 @@ def rbf_centres(
     axes = [(np.arange(n) - 0.5 * (n - 1)) * spacing_m + c[k] for k, n in enumerate(shape)]
     X, Yg, Z = np.meshgrid(*axes, indexing="ij")
     return np.column_stack([X.ravel(), Yg.ravel(), Z.ravel()])
+
+
+#: The 120 centres of the controller's grid (control.params.geometry), m.
+RBF_CENTRES_M = rbf_centres(_geo.RBF_GRID_CENTRE_M, _geo.RBF_SPACING_M, _geo.RBF_GRID_SHAPE)
 
 
 @numba.njit(cache=True)

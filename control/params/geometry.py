@@ -50,7 +50,6 @@ __all__ = [
     "POT_V0",
     "POT_V_PER_RAD",
     "Q_WORK",
-    "RBF_CENTRES_M",
     "RBF_GRID_CENTRE_M",
     "RBF_GRID_SHAPE",
     "RBF_REACHABLE_FRACTION",
@@ -72,7 +71,6 @@ __all__ = [
     "appendix_b_points_in",
     "arm_geometry",
     "pack_cylinders",
-    "rbf_centres",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -466,20 +464,3 @@ COND_JE_MAX = 60.0
 COND_JC_MAX = 4.0
 
 
-def rbf_centres(
-    centre_m: np.ndarray = RBF_GRID_CENTRE_M,
-    shape: tuple[int, int, int] = RBF_GRID_SHAPE,
-    spacing_m: float = RBF_SPACING_M,
-) -> np.ndarray:
-    """Centres mu_n of the RBF grid (eq. 27), shape ``(nx * ny * nz, 3)``, m.
-
-    Ordering: ``n = (ix * ny + iy) * nz + iz`` (z fastest), ix from -x to +x, iy from -y
-    to +y, iz from -z to +z; the grid is symmetric about ``centre_m``.
-    """
-    axes = [(np.arange(k) - (k - 1) / 2.0) * spacing_m for k in shape]
-    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-    return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1) + np.asarray(centre_m)
-
-
-#: The 120 centres of the default grid, m.
-RBF_CENTRES_M = rbf_centres()

@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from control.laws import kinematics
+from control.laws.position import RBF_CENTRES_M
 from control.params import geometry as geo
 from control.runtime.api import LoopStats, Mode, Snapshot
 from web.scene import (
@@ -231,7 +232,7 @@ def test_targets_appear_and_are_marked_reached(scene_and_runtime) -> None:
 
 def test_impairment_map_from_learned_weights(scene_and_runtime) -> None:
     scene, rt = scene_and_runtime
-    mu = geo.RBF_CENTRES_M
+    mu = RBF_CENTRES_M
     N = mu.shape[0]
     n0 = 60
     a_hat = np.zeros(3 * N)

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from control.laws import kinematics as kin
+from control.laws.position import RBF_CENTRES_M
 from control.params import geometry as geo
 
 IN = 0.0254
@@ -310,7 +311,7 @@ def test_cylinders_span_the_joint_limits_with_margin() -> None:
 
 
 def test_rbf_grid_is_reachable_within_limits_stroke_and_condition_bounds() -> None:
-    centres = geo.RBF_CENTRES_M
+    centres = RBF_CENTRES_M
     reached = 0
     for p in centres:
         q, score = kin.reach_posture(p, G, geo.Q_WORK)
@@ -375,7 +376,7 @@ def test_sensor_calibration_constants() -> None:
 
 
 def test_rbf_centres_form_the_appendix_a_grid() -> None:
-    c = geo.RBF_CENTRES_M
+    c = RBF_CENTRES_M
     assert c.shape == (120, 3)
     np.testing.assert_allclose(c.mean(axis=0), geo.RBF_GRID_CENTRE_M, atol=1e-12)
     np.testing.assert_allclose(np.ptp(c, axis=0), [0.7, 0.4, 0.2], atol=1e-12)
