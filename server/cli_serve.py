@@ -70,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
     services.start()  # the runtime runs already: this starts the 3D scene
     viewer = f" and the 3D view on http://{settings.host}:{services.scene.port}" \
         if services.scene is not None else ""
-    print(f"==> rig: {settings.rig}; controller thread running at 1 kHz")
+    print(f"==> rig: {settings.rig}; controller running at 1 kHz in a process of its own")
     print(f"==> console on http://{settings.host}:{settings.api_port}{viewer}")
     try:
         uvicorn.run(services.app, host=settings.host, port=settings.api_port, log_level="warning")

@@ -170,6 +170,11 @@ def _child_main(spec: dict[str, Any], shm_name: str, rpc, push) -> None:
     # thread take the GIL back quickly from the two helper threads.
     sys.setswitchinterval(0.0005)
     shm = shared_memory.SharedMemory(name=shm_name)
+    # Python 3.11 registers an attached block with this process's resource tracker, which
+    # would unlink it (and warn) when the child exits; the parent owns and unlinks it.
+    from multiprocessing import resource_tracker
+
+    resource_tracker.unregister(shm._name, "shared_memory")
     try:
         from control.clock import WallClock
         from control.compose import build_runtime, build_sim_runtime
