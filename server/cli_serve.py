@@ -70,7 +70,8 @@ def main(args: argparse.Namespace) -> int:
     services.start()  # the runtime runs already: this starts the 3D scene
     viewer = f" and the 3D view on http://{settings.host}:{services.scene.port}" \
         if services.scene is not None else ""
-    print(f"==> rig: {settings.rig}; controller running at 1 kHz in a process of its own")
+    where = "in a process of its own" if settings.loop_process else "in this process"
+    print(f"==> rig: {settings.rig}; controller running at 1 kHz {where}")
     print(f"==> console on http://{settings.host}:{settings.api_port}{viewer}")
     try:
         uvicorn.run(services.app, host=settings.host, port=settings.api_port, log_level="warning")
