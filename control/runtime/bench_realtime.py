@@ -95,10 +95,14 @@ def realtime_bench(seconds: float = 60.0) -> dict[str, object]:
     finally:
         hog.kill()
         hog.wait()
+    # The service and its client load the CPUs as the hog does: the loaded bare loop is
+    # the fair floor for the serving phases; the idle one is shown too.
     for phase, bare_phase in (("idle", "idle"), ("loaded", "loaded"),
-                              ("serving_thread", "idle"), ("serving_process", "idle")):
+                              ("serving_thread", "loaded"), ("serving_process", "loaded"),
+                              ("serving_thread_vs_idle", "idle"),
+                              ("serving_process_vs_idle", "idle")):
         bare = out[f"bare_{bare_phase}"]["late_over_0_5ms_pct"]
-        ours = out[f"runtime_{phase}"]["late_over_0_5ms_pct"]
+        ours = out[f"runtime_{phase.removesuffix('_vs_idle')}"]["late_over_0_5ms_pct"]
         out[f"late_ratio_{phase}"] = ours / bare if bare > 0 else None
     return out
 
