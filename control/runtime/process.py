@@ -169,12 +169,9 @@ def _child_main(spec: dict[str, Any], shm_name: str, rpc, push) -> None:
     # Python work besides the loop is small here; a short switch interval lets the loop
     # thread take the GIL back quickly from the two helper threads.
     sys.setswitchinterval(0.0005)
+    # The child shares the parent's resource tracker (spawn passes it on), so attaching
+    # registers nothing new; the parent owns the block and unlinks it in close().
     shm = shared_memory.SharedMemory(name=shm_name)
-    # Python 3.11 registers an attached block with this process's resource tracker, which
-    # would unlink it (and warn) when the child exits; the parent owns and unlinks it.
-    from multiprocessing import resource_tracker
-
-    resource_tracker.unregister(shm._name, "shared_memory")
     try:
         from control.clock import WallClock
         from control.compose import build_runtime, build_sim_runtime
