@@ -6,7 +6,6 @@ constructs these pieces or wires them together.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -16,7 +15,7 @@ import numpy as np
 from fastapi import FastAPI
 
 from control.clock import Clock, WallClock
-from control.compose import build_runtime, build_sim_rig
+from control.compose import build_runtime, build_sim_runtime
 from control.runtime.api import TaskSpec
 from control.runtime.loop import Runtime
 from server.config import Settings
@@ -60,9 +59,7 @@ SIM_PATIENT = {"effort": "reach", "impairment": "gravity", "strength": 0.5}
 SIM_RIG = {"patient": dict(SIM_PATIENT), "arm": {"table": True}}
 
 
-def _build_rig(settings: Settings, clock: Clock, seed: int):
-    if settings.rig == "sim":
-        return build_sim_rig(clock, "arm", SIM_RIG, seed)
+def _udp_rig(settings: Settings):
     from control.rig.udp import UdpRig
 
     host, _, port = settings.rig[len("udp://") :].rpartition(":")
@@ -75,17 +72,7 @@ def _build_rig(settings: Settings, clock: Clock, seed: int):
 #: rendering the scene), and the default rule would end the demo in seconds. The
 #: simulated plant integrates a stall exactly and hurts nobody, so here the rule only
 #: catches a hung loop; a real rig (``udp://``) keeps the supervisor's 20 ms / 50 ticks.
-SIM_MAX_LATENESS_S = 1.0
-SIM_OVERRUN_BURST = 2000
-
-
-def _sim_limits(kind: str, patient: dict[str, Any] | None):
-    from control.controller import ControllerParams, default_limits
-
-    base = default_limits(ControllerParams.build(kind, patient=patient))
-    return dataclasses.replace(
-        base, max_lateness_s=SIM_MAX_LATENESS_S, overrun_burst=SIM_OVERRUN_BURST
-    )
+SIM_TIMING = {"max_lateness_s": 1.0, "overrun_burst": 2000}
 
 
 # ----------------------------------------------------------------- console task options
@@ -253,23 +240,16 @@ def build_services(
         spec: dict[str, Any] = {"rig": settings.rig, "seed": seed}
         if settings.rig == "sim":
             spec["rig_overrides"] = SIM_RIG
-            spec["timing_limits"] = {"max_lateness_s": SIM_MAX_LATENESS_S,
-                                     "overrun_burst": SIM_OVERRUN_BURST}
+            spec["timing_limits"] = SIM_TIMING
         runtime: Any = ProcessRuntime(spec, start_timeout_s=600.0)
     else:
         clock = clock or WallClock()
-        rig = _build_rig(settings, clock, seed)
-        on_target = None
-        patient = None
         if settings.rig == "sim":
-            on_target = rig.patient.set_intent_target_callback()
-            patient = {**rig.patient_geometry(),
-                       "arm_weight_n": rig.config.patient.arm_weight_n}
-        limits = None
-        if settings.rig == "sim":
-            limits = _sim_limits(rig.info.kind, patient)
-        runtime = build_runtime(rig, clock, patient=patient, on_target=on_target,
-                                limits=limits)
+            runtime, rig = build_sim_runtime(seed, clock, "arm", SIM_RIG,
+                                             limit_overrides=SIM_TIMING)
+        else:
+            rig = _udp_rig(settings)
+            runtime = build_runtime(rig, clock)
     app = create_app(settings, ConsoleRuntime(runtime))
     mount_pages(app, viewer_port=settings.viewer_port)
     scene = None

@@ -8,6 +8,7 @@ mailbox the loop reads once per tick at the tick boundary. No method blocks the 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -21,6 +22,7 @@ __all__ = [
     "RuntimeFacade",
     "Snapshot",
     "TaskSpec",
+    "json_safe",
 ]
 
 #: Columns of the telemetry ring and of ``telemetry_since``: name -> width. A width of 1
@@ -166,3 +168,19 @@ class RuntimeFacade(Protocol):
     def import_learned(self, data: dict[str, Any]) -> None:
         """Start from a learned state exported earlier (refused if the version differs)."""
         ...
+
+
+def json_safe(obj: Any) -> Any:
+    """Plain JSON from event data: arrays and NumPy scalars to lists and numbers, NaN
+    and infinities to ``None`` (a tripping NaN must still be recorded)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

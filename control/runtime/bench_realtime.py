@@ -33,6 +33,20 @@ def _summary(late_s: np.ndarray, period_s: float) -> dict[str, float]:
     }
 
 
+def _time_ticks(runtime) -> list[float]:
+    """Record each tick's exact lateness (the loop's own histogram bins it)."""
+    lates: list[float] = []
+    tick = runtime.tick
+
+    def timed_tick() -> None:
+        t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
+        tick()
+        lates.append(runtime._last_tick_start - t_due)
+
+    runtime.tick = timed_tick  # type: ignore[method-assign]
+    return lates
+
+
 def bare_loop(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
     """Keep time at ``rate_hz`` with the runtime's clock and do nothing else."""
     clock = WallClock()
@@ -56,17 +70,9 @@ def runtime_loop(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
     from control.runtime.api import TaskSpec
 
     runtime, _rig = build_sim_runtime(seed=3, clock=WallClock(), rate_hz=rate_hz)
-    lates: list[float] = []
-    tick = runtime.tick
-
-    def timed_tick() -> None:  # record each tick's lateness exactly
-        t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
-        tick()
-        lates.append(runtime._last_tick_start - t_due)
-
     runtime.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
     runtime.warm_up()
-    runtime.tick = timed_tick  # type: ignore[method-assign]
+    lates = _time_ticks(runtime)
     runtime.start()
     time.sleep(seconds)
     runtime.close()
@@ -171,15 +177,8 @@ def runtime_serving(seconds: float, process: bool, rate_hz: float = 1000.0) -> d
         runtime = services.runtime
         lates: list[float] = []
         if not process:
-            tick = runtime.tick
-
-            def timed_tick() -> None:
-                t_due = runtime._t_next if runtime._t_next is not None else runtime.clock.now()
-                tick()
-                lates.append(runtime._last_tick_start - t_due)
-
             runtime.warm_up()
-            runtime.tick = timed_tick  # type: ignore[method-assign]
+            lates = _time_ticks(runtime)
         server = uvicorn.Server(uvicorn.Config(services.app, host="127.0.0.1", port=api_port,
                                                log_level="warning"))
         web = threading.Thread(target=server.run, daemon=True)

@@ -30,7 +30,7 @@ import numpy as np
 from control import controller as ctl
 from control.clock import Clock
 from control.rig.base import Command, Reading, Rig, RigLostError, RigState, safe_command
-from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec
+from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec, json_safe
 from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
 from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
 from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
@@ -358,7 +358,7 @@ class Runtime:
         task.start(self._t_next or 0.0, x_hat)
         self.task, self.task_spec = task, spec
         self.mode = Mode.ACTIVE
-        self._emit("task_started", {"kind": spec.kind, "options": _jsonable(spec.options)})
+        self._emit("task_started", {"kind": spec.kind, "options": json_safe(spec.options)})
         self._publish()
 
     def _stop_task(self, why: str = "stopped") -> None:
@@ -394,7 +394,7 @@ class Runtime:
             elif cmd == "params":
                 try:
                     self.params = ctl.update_params(self.params, arg)
-                    self._emit("params", {"changes": _jsonable(arg)})
+                    self._emit("params", {"changes": json_safe(arg)})
                 except ValueError as exc:
                     self._emit("refused", {"command": "params", "reason": str(exc)})
             elif cmd == "import":
@@ -411,7 +411,7 @@ class Runtime:
         # A fresh state on the new geometry where the arm is now, learned weights from
         # this patient's prior; a stored map imported next replaces them.
         self.state = ctl.initial_state(self.params, self._last_reading)
-        self._emit("patient", {"patient": _jsonable(patient)})
+        self._emit("patient", {"patient": json_safe(patient)})
 
     # ------------------------------------------------------------------ facade
     def start_task(self, task: TaskSpec) -> None:
@@ -481,6 +481,7 @@ class Runtime:
         r = self._last_reading
         z4 = np.zeros(4)
         n = self.rig.info.n_chambers
+        last = self.ring.latest(1)[0] if self.ring.count else None
         snap = Snapshot(
             t_s=self._t_next or 0.0,
             tick=self._tick,
@@ -488,17 +489,13 @@ class Runtime:
             task=self.task.kind if self.task is not None else None,
             x_hat=s.x_hat.copy() if s else z4,
             xd_hat=s.xd_hat.copy() if s else z4,
-            x_des=self.ring.latest(1)[0, COLUMN_SLICES["x_des"]].copy()
-            if self.ring.count
-            else z4,
+            x_des=last[COLUMN_SLICES["x_des"]] if last is not None else z4,
             q=s.q.copy() if s else z4,
             F_des=s.F_des.copy() if s else z4,
             f_des=s.f_des.copy() if s else z4,
             f_meas=s.f_meas.copy() if s else z4,
             p_chamber_pa=np.array(r.p_chamber_pa, dtype=float) if r else np.zeros(n),
-            u_spool_v=self.ring.latest(1)[0, COLUMN_SLICES["u_spool_v"]][:n].copy()
-            if self.ring.count
-            else np.zeros(n),
+            u_spool_v=last[COLUMN_SLICES["u_spool_v"]][:n] if last is not None else np.zeros(n),
             leak_hat_kg_s=s.leak_hat.copy() if s else np.zeros(n),
             supervisor="ok" if self.last_trip is None else self.last_trip.message,
             loop=self.loop_stats(),
@@ -534,17 +531,3 @@ def _params_for_patient(
     )
     # build() loads the default valve map; keep the one this runtime runs with.
     return dataclasses.replace(fresh, valve_map=params.valve_map, map_packed=params.map_packed)
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from control.runtime.api import Event, Snapshot, TaskSpec
+from control.runtime.api import Event, Snapshot
 from control.runtime.telemetry import TelemetryRing
 
 __all__ = ["ProcessRuntime"]
@@ -123,9 +123,6 @@ class ProcessRuntime:
 
     def events_since(self, seq: int) -> list[Event]:
         return [e for e in list(self._events) if e.seq > seq]
-
-    def start_task(self, task: TaskSpec) -> None:
-        self._call("start_task", task)
 
     def loop_stats(self):
         """The loop's timing, as of the newest snapshot."""

@@ -15,6 +15,7 @@ import numba
 import numpy as np
 
 from control.params.physical import P_ATM_PA
+from control.runtime.api import json_safe
 
 __all__ = ["Rule", "SafetyLimits", "Supervisor", "Trip"]
 
@@ -246,16 +247,4 @@ class Supervisor:
                 p_chamber_kpa=(np.asarray(reading.p_chamber_pa) / 1e3).tolist(),
             )
         text = rule.name.lower().replace("_", " ")
-        return Trip(rule, text, _jsonable(values))
-
-
-def _jsonable(values: dict) -> dict:
-    out = {}
-    for k, v in values.items():
-        if isinstance(v, float) and not np.isfinite(v):
-            out[k] = None
-        elif isinstance(v, list):
-            out[k] = [None if isinstance(e, float) and not np.isfinite(e) else e for e in v]
-        else:
-            out[k] = v
-    return out
+        return Trip(rule, text, json_safe(values))
