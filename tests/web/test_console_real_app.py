@@ -56,9 +56,9 @@ def _build(tmp: Path):
     Base.metadata.create_all(engine)
     engine.dispose()
     settings = Settings(database_url=url, viewer_port=free_port(), map_snapshot_period_s=1.0)
-    # The loop runs in this process (a wall-clock thread) so the test can look at what the
-    # controller was given; tests/server/test_serve_process.py covers the loop process.
-    return build_services(settings, with_scene=True, seed=0, process=False)
+    # The loop runs in its own process, as `pneuwrex serve` runs it: as a thread beside the
+    # server and a rendering browser it is late often enough to upset the simulated arm.
+    return build_services(settings, with_scene=True, seed=0, process=True)
 
 
 def _seed_user(app) -> None:
@@ -138,9 +138,13 @@ def test_console_against_the_service() -> None:
             session_url = page.url
             page.click("#start")
             expect(page.locator("#mode")).to_have_text("active")
-            assert runtime.task_spec.kind == "reach_game"
+            assert runtime.wait_for(lambda: runtime.snapshot().task == "reach_game", 5.0)
             # The controller runs on the geometry typed into the form.
-            assert (runtime.params.arm.ua_m, runtime.params.arm.v_m) == (0.28, 0.15)
+            patients = [e.data["patient"] for e in runtime.events_since(0)
+                        if e.kind == "patient"]
+            assert patients, "the session start set no patient"
+            assert (patients[-1]["upper_arm_length_m"],
+                    patients[-1]["shoulder_offset_m"]) == (0.28, 0.15)
 
             # Live values and the game's score move.
             page.wait_for_function(
@@ -175,7 +179,7 @@ def test_console_against_the_service() -> None:
             )
             page.click("#estop")
             expect(page.locator("#mode")).to_have_text("estopped")
-            assert runtime.mode is Mode.ESTOPPED
+            assert runtime.wait_for(lambda: runtime.snapshot().mode is Mode.ESTOPPED, 2.0)
             alarm = page.locator("#alarms .alarm").first
             expect(alarm).to_contain_text("estop")
             alarm.get_by_role("button", name="Acknowledge").click()
