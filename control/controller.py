@@ -391,7 +391,7 @@ def default_limits(params: ControllerParams) -> SafetyLimits:
 
 
 # ---------------------------------------------------------------------------- the kernel
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _accel_task_v(accel_v, theta_z, v0):
     """Accelerometer channels to per-axis task accelerations in volts (architecture.md).
 
@@ -411,7 +411,7 @@ def _accel_task_v(accel_v, theta_z, v0):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, dt):
     # Parameters arrive packed in one vector (fewer arguments: numba's dispatch cost
     # grows with each array argument); see _pack_all for the layout.

@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def net_force(f_A: np.ndarray, f_B: np.ndarray, f_atm: np.ndarray) -> np.ndarray:
     """Eq. (12): net cylinder force ``f_n = f_A - f_B - f_atm``, N, (n,)."""
     n = f_A.shape[0]
@@ -44,7 +44,7 @@ def net_force(f_A: np.ndarray, f_B: np.ndarray, f_atm: np.ndarray) -> np.ndarray
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_chamber_forces(
     f_n_d: np.ndarray,
     fdot_n_d: np.ndarray,
@@ -113,7 +113,7 @@ def desired_chamber_forces(
     return f_A, f_B, fd_A, fd_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_chamber_forces_unsmoothed(
     f_n_d: np.ndarray,
     fdot_n_d: np.ndarray,

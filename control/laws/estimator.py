@@ -219,7 +219,7 @@ def observer_init(x_m: np.ndarray, a_m_v: np.ndarray) -> np.ndarray:
     return r_hat
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def observer_step(
     r_hat: np.ndarray, x_m: np.ndarray, a_m_v: np.ndarray, Phi: np.ndarray, G: np.ndarray
 ) -> np.ndarray:
@@ -290,7 +290,7 @@ def butterworth_init(x0: np.ndarray, b: np.ndarray, a: np.ndarray) -> np.ndarray
     return z
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def butterworth_step(
     z: np.ndarray, x_m: np.ndarray, b: np.ndarray, a: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -330,7 +330,7 @@ def butterworth_step(
     return x_f, v, z_new
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def raw_step(x_m: np.ndarray, x_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Raw baseline: position as measured, velocity ``(x_m - x_prev) / dt``.
 

@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def chamber_force_rate(
     f: np.ndarray,
     mdot_kg_s: np.ndarray,
@@ -74,7 +74,7 @@ def chamber_force_rate(
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def chamber_volumes(
     l_m: np.ndarray,
     ldot_m_s: np.ndarray,
@@ -113,7 +113,7 @@ def chamber_volumes(
     return V_A, V_B, Vd_A, Vd_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def chamber_forces_from_pressure(
     p_chamber_pa: np.ndarray, a_A_m2: np.ndarray, a_B_m2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +140,7 @@ def chamber_forces_from_pressure(
     return f_A, f_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def interleave(x_A: np.ndarray, x_B: np.ndarray) -> np.ndarray:
     """Cap-side and rod-side vectors (n,) into channel order (2n,): ``[A0, B0, A1, B1, ...]``."""
     n = x_A.shape[0]
@@ -151,7 +151,7 @@ def interleave(x_A: np.ndarray, x_B: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def force_errors(
     f_A: np.ndarray, f_B: np.ndarray, f_A_d: np.ndarray, f_B_d: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +165,7 @@ def force_errors(
     return ft_A, ft_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def mass_flows(
     f_A: np.ndarray,
     f_B: np.ndarray,
@@ -246,7 +246,7 @@ def mass_flows(
     return mdot_A, mdot_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def leak_update(
     l_hat_A: np.ndarray,
     l_hat_B: np.ndarray,
@@ -310,7 +310,7 @@ def leak_update(
     return new_A, new_B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _bounded_step(x: float, rate: float, lo: float, hi: float, dt: float) -> float:
     if (x >= hi and rate > 0.0) or (x <= lo and rate < 0.0):
         return min(max(x, lo), hi)

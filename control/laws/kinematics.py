@@ -30,9 +30,11 @@ Cylinder ends: cylinder 1 base on ground, rod on link1; cylinder 2 base on link1
 on link2; cylinder 3 base on link2, rod on upper_arm; cylinder 4 base on upper_arm, rod
 on forearm.
 
-Hot functions are compiled with numba (``@njit(cache=True)``) and take the packed
-geometry ``g = ArmGeometry.packed()`` (a float64 ``(21, 3)`` array). Run
-``python -m control.laws.kinematics`` for the workspace report of ``docs/kinematics.md``.
+Hot functions are compiled with numba (``@njit(cache=True, error_model="numpy")``:
+division by zero gives inf or NaN as in NumPy instead of raising, which keeps the
+checks out of hot loops) and take the packed geometry ``g = ArmGeometry.packed()``
+(a float64 ``(21, 3)`` array). Run ``python -m control.laws.kinematics`` for the
+workspace report of ``docs/kinematics.md``.
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ _N_TWISTS = (1, 2, 3, 4, 5)
 # --------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rot(w, th):
     """Rodrigues: rotation by ``th`` about the unit vector ``w`` (3x3)."""
     c = math.cos(th)
@@ -114,7 +116,7 @@ def _rot(w, th):
     return R
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _twist_exp(w, p, th, out):
     """exp(xi th) for a revolute twist of axis ``w`` through ``p``: out = [R, (I - R) p]."""
     R = _rot(w, th)
@@ -126,7 +128,7 @@ def _twist_exp(w, p, th, out):
     out[3, 3] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _mul4(A, B, out):
     """out = A B for homogeneous 4x4 transforms (out must not alias A or B)."""
     for i in range(3):
@@ -139,14 +141,14 @@ def _mul4(A, B, out):
     out[3, 3] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _apply(T, p, out):
     """out = T p for a point p (3,)."""
     for i in range(3):
         out[i] = T[i, 0] * p[0] + T[i, 1] * p[1] + T[i, 2] * p[2] + T[i, 3]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _poe(q, g):
     """Product of exponentials of every body, and the spatial twists acting on them.
 
@@ -205,7 +207,7 @@ def _poe(q, g):
     return E, ws, ps, C
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _point_jac(ws, ps, C, body, p, out):
     """Linear-velocity Jacobian (3, 4) of the current point ``p`` fixed to ``body``."""
     for i in range(3):
@@ -228,14 +230,14 @@ def _point_jac(ws, ps, C, body, p, out):
                 out[2, j] += v2 * c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _origin_home(g, body, out):
     """Home position of a body frame's origin: q1..q4 for bodies 0-3, q_arm for the hand."""
     for i in range(3):
         out[i] = g[_Q0 + body, i] if body < 4 else g[_Q0 + 4, i] + g[_HAND, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _body_point(E, body, p_home, out):
     """Current position of a point whose home position is ``p_home``, fixed to ``body``."""
     if body < 0:
@@ -245,7 +247,7 @@ def _body_point(E, body, p_home, out):
         _apply(E[body], p_home, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def solve(A, b):
     """Solve ``A x = b`` for a small square ``A`` by Gaussian elimination with pivoting.
 
@@ -300,7 +302,7 @@ def solve(A, b):
 # --------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def arm_kinematics(q, g):
     """Appendix B: task pose, J_e, cylinder lengths and J_c in one pass (hot path).
 
@@ -366,31 +368,31 @@ def arm_kinematics(q, g):
     return x, J_e, l, J_c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def forward_kinematics(q, g):
     """Appendix B: task coordinates ``x = [x, y, z, theta_z]`` of the hand (m, rad)."""
     return arm_kinematics(q, g)[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def task_jacobian(q, g):
     """Appendix B: end-effector Jacobian ``J_e = dx/dq``, (4, 4)."""
     return arm_kinematics(q, g)[1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cylinder_lengths(q, g):
     """Appendix B: pivot-to-pivot cylinder lengths ``l(q)``, m, (4,)."""
     return arm_kinematics(q, g)[2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cylinder_jacobian(q, g):
     """Appendix B: cylinder Jacobian ``J_c = dl/dq``, m/rad, (4, 4)."""
     return arm_kinematics(q, g)[3]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def link_transforms(q, g):
     """Appendix B: world poses of the moving bodies, (5, 4, 4).
 
@@ -412,7 +414,7 @@ def link_transforms(q, g):
     return T
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def body_jacobians(q, g):
     """Appendix B: velocity Jacobians of every body w.r.t. the actuated q, (5, 6, 4).
 
@@ -441,7 +443,7 @@ def body_jacobians(q, g):
     return J
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def point_jacobian(q, g, body, p_body_m):
     """Appendix B: linear-velocity Jacobian (3, 4) of a point fixed to a body.
 
@@ -477,7 +479,7 @@ def point_jacobian(q, g, body, p_body_m):
 # --------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cylinder_forces(J_e, J_c, F_r):
     """Eq. (11): cylinder forces from task forces, ``f = J_c^-T J_e^T F_r``.
 
@@ -496,19 +498,19 @@ def cylinder_forces(J_e, J_c, F_r):
     return solve(J_c.T.copy(), J_e.T @ F_r)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def task_forces(J_e, J_c, f):
     """Eq. (41): task forces from cylinder forces, ``F_r = J_e^-T J_c^T f``."""
     return solve(J_e.T.copy(), J_c.T @ f)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def joint_rates(J_e, xd):
     """Appendix B velocity map (section 2.3): joint rates ``q_dot = J_e^-1 x_dot``, rad/s."""
     return solve(J_e, xd)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cylinder_rates(J_e, J_c, xd):
     """Appendix B velocity map (section 2.3): cylinder rates ``l_dot = J_c J_e^-1 x_dot``, m/s."""
     return J_c @ solve(J_e, xd)
@@ -519,7 +521,7 @@ def cylinder_rates(J_e, J_c, xd):
 # --------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _ik(x_des, g, q0, q_min, q_max, tol, max_iter, damping):
     q = q0.copy()
     lam = damping
@@ -605,13 +607,13 @@ def inverse_kinematics(
     return q, bool(ok)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _cond(A):
     sv = np.linalg.svd(A)[1]
     return sv[0] / sv[-1] if sv[-1] > 0.0 else np.inf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _reach(p_des, g, q0, q_min, q_max, n_scan, cond_je_max, cond_jc_max):
     best_q = q0.copy()
     best = np.inf

@@ -75,7 +75,7 @@ def rbf_centres(
 RBF_CENTRES_M = rbf_centres(_geo.RBF_GRID_CENTRE_M, _geo.RBF_SPACING_M, _geo.RBF_GRID_SHAPE)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def rbf_vector(p_m: np.ndarray, centres_m: np.ndarray, sigma_m: float) -> np.ndarray:
     """Eqs. (27)-(28): ``g_n = exp(-||p - mu_n||^2 / (2 sigma^2))`` for every basis.
 
@@ -114,7 +114,7 @@ def regressor_matrix(g: np.ndarray) -> np.ndarray:
     return Y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def sliding_surface(
     x_hat: np.ndarray,
     xdot_hat: np.ndarray,
@@ -150,7 +150,7 @@ def sliding_surface(
     return s, w
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def model_force(g: np.ndarray, a_hat: np.ndarray) -> np.ndarray:
     """Eq. (4) with the regressor of eq. (29): ``Y a_hat = [g . a_x, g . a_y, g . a_z]``, N.
 
@@ -172,7 +172,7 @@ def model_force(g: np.ndarray, a_hat: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def desired_task_force(
     x_hat: np.ndarray,
     xdot_hat: np.ndarray,
@@ -218,7 +218,7 @@ def desired_task_force(
     return F
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def adapt_weights(
     a_hat: np.ndarray,
     g: np.ndarray,

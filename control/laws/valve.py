@@ -345,7 +345,7 @@ PUBLISHED_FESTO_MPYE_LF: ValveMap = published_festo_mpye_lf()
 # --------------------------------------------------------------------------- hot path
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _offset_packed(
     packed: np.ndarray, block: int, mdot_abs_kg_s: float, p_c: float, p_s: float
 ) -> float:
@@ -374,7 +374,7 @@ def _offset_packed(
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def spool_voltages(
     mdot_kg_s: np.ndarray, p_chamber_pa: np.ndarray, p_supply_pa: float, packed_map: np.ndarray
 ) -> np.ndarray:

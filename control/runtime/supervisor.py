@@ -100,7 +100,7 @@ class SafetyLimits:
         )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _check_reading(pot_v, accel_v, p_pa, lim):
     for v in pot_v:
         if not np.isfinite(v):
@@ -126,7 +126,7 @@ def _check_reading(pot_v, accel_v, p_pa, lim):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _check_outputs(x_hat, xd_hat, F_des, f_des, dF_des, a_hat, lim, position_task):
     for v in F_des:
         if not np.isfinite(v):

@@ -14,7 +14,8 @@ The model, per valve ``i`` feeding chamber ``c = valve_ch[i]``:
   exponent for inflow and the exhaust exponent for outflow, integrated by a linearly
   implicit Euler step (the flow's slope in ``p`` makes the loop stiff).
 
-Every function here is ``@njit(cache=True)`` and callable from Python.
+Every function here is ``@njit(cache=True, error_model="numpy")`` (NumPy semantics for
+a division by zero: no check in the hot loop) and callable from Python.
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ def pack_pneumatic_params(gas, valve) -> np.ndarray:
     return pp
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def iso6358_flow(C, b, r_lam, p_up, p_dn, T_up, rho0, T0):
     """ISO 6358 mass flow through a restriction, with a laminar segment near r -> 1.
 
@@ -137,7 +138,7 @@ def iso6358_flow(C, b, r_lam, p_up, p_dn, T_up, rho0, T0):
                           np.sqrt(1.0 - y * y), p_up, p_dn)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _iso_flow_fast(K, b, inv_1mb, r_lam, g_lam, p_up, p_dn):
     """:func:`iso6358_flow` with ``K = C rho0 sqrt(T0/T)`` and the constants precomputed."""
     if K <= 0.0:
@@ -154,7 +155,7 @@ def _iso_flow_fast(K, b, inv_1mb, r_lam, g_lam, p_up, p_dn):
     return slope * (p_up - p_dn), slope, -slope
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def restriction_flow(C, b, r_lam, p1, p2, T, rho0, T0):
     """Signed ISO 6358 flow from node 1 to node 2 and its derivatives.
 
@@ -170,7 +171,7 @@ def restriction_flow(C, b, r_lam, p1, p2, T, rho0, T0):
     return -m, -d_dn, -d_up
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _restriction_fast(K, pp, p1, p2):
     """:func:`restriction_flow` for ``K = C rho0 sqrt(T0/T)`` with constants from ``pp``."""
     b = pp[PP_B]
@@ -184,7 +185,7 @@ def _restriction_fast(K, pp, p1, p2):
     return -m, -d_dn, -d_up
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _ramp(z, w):
     """C1 ramp: 0 for z <= 0, z^2 / (2 w) up to w, then z - w / 2."""
     if z <= 0.0:
@@ -194,7 +195,7 @@ def _ramp(z, w):
     return z - 0.5 * w
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def opening(x_spool, overlap, ramp):
     """Open fractions of the supply and exhaust paths for a spool position.
 
@@ -213,7 +214,7 @@ def opening(x_spool, overlap, ramp):
     return min(a_s, 1.0), min(a_e, 1.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def spool_step(dt, u_v, x, v, wn, zeta):
     """One semi-implicit Euler step of the spool: returns the new (x, v).
 
@@ -239,7 +240,7 @@ def spool_step(dt, u_v, x, v, wn, zeta):
     return x, v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def chamber_step(dt, p, V, Vdot, sum_km, sum_kdm, pp):
     """One step of a chamber's pressure: flow, then volume change (operator splitting).
 
@@ -276,7 +277,7 @@ def chamber_step(dt, p, V, Vdot, sum_km, sum_kdm, pp):
     return p_new
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def pneumatic_substep(dt, u_v, spool, delay_buf, k_buf, n_delay, p, V, Vdot, p_sup,
                       sup_scale, C_leak_s, C_leak_e, leak_mult, valve_ch, pp,
                       m_leak_out, m_exh_out, work):
@@ -374,7 +375,7 @@ def pneumatic_substep(dt, u_v, spool, delay_buf, k_buf, n_delay, p, V, Vdot, p_s
     return m_supply
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def run_fixed_volume(n_sub, dt, u_v, spool, delay_buf, k_buf, n_delay, p, V, p_sup,
                      sup_scale, C_leak_s, C_leak_e, leak_mult, valve_ch, pp,
                      m_leak_out, m_exh_out, m_exh_avg):
