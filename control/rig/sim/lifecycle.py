@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from control.clock import Clock
@@ -32,6 +33,20 @@ def leak_conductances(cfg: SimConfig, n_valves: int,
     f = 1.0 + spread * rng.standard_normal((2, n_valves))
     f = np.maximum(f, 0.1)
     return mean * f[0], mean * f[1]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _all_finite(u):
+    for x in u:  # noqa: SIM110 - a loop, not a generator, compiles in numba
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _clip_into(u, lo, hi, out):
+    for i in range(u.shape[0]):
+        out[i] = min(max(u[i], lo), hi)
 
 
 class SimRigBase:
@@ -100,19 +115,21 @@ class SimRigBase:
         """Hold ``command``'s voltages from now on (ignored unless ACTIVE)."""
         if self._state is not RigState.ACTIVE:
             return
-        u = np.asarray(command.u_spool_v, dtype=np.float64)
-        if u.shape != (self.info.n_chambers,):
+        u = command.u_spool_v
+        if type(u) is not np.ndarray or u.dtype != np.float64:
+            u = np.asarray(u, dtype=np.float64)
+        if u.shape != self._u.shape:
             raise ValueError(f"command has shape {u.shape}, expected ({self.info.n_chambers},)")
-        if not np.all(np.isfinite(u)):
+        if not _all_finite(u):
             raise ValueError("command holds a non-finite voltage")
         self._catch_up()  # the old voltages held until this instant (zero-order hold)
-        self._u = np.clip(u, 0.0, 10.0)
+        _clip_into(u, 0.0, 10.0, self._u)
 
     def safe_state(self) -> None:
         """Every valve to 0 V: all chambers vent to atmosphere."""
         if self._t0 is not None and self._state is not RigState.UNCONFIGURED:
             self._catch_up()
-        self._u = np.full(self.info.n_chambers, SAFE_VOLTAGE_V)
+        self._u[:] = SAFE_VOLTAGE_V
 
     def deactivate(self) -> None:
         """Safe state, then ACTIVE -> INACTIVE."""

@@ -55,6 +55,7 @@ __all__ = [
     "MP_VSMOOTH",
     "PAT_SIZE",
     "arm_linearize",
+    "arm_relinearize",
     "arm_run",
     "arm_tick",
     "cholesky",
@@ -102,7 +103,7 @@ CY_AROD = 6
 
 # Cached like the rest: control/__init__.py keys numba's cache folder by the source of
 # the whole package, so an edit to the kinematics cannot leave a stale copy here.
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def dynamics_terms(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, M, tg, J, R4):
     """Mass matrix, gravity torque, hand Jacobians and potential energy at ``q``.
 
@@ -193,7 +194,7 @@ def dynamics_terms(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, M, tg, J
     return V
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def arm_linearize(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, eps, L_q, L_M, L_tg,
                   L_J, L_Jc, L_l, L_x, L_R, L_V):
     """Taylor data of the arm's dynamics about ``q`` (forward differences, step ``eps``).
@@ -249,7 +250,7 @@ def arm_linearize(q, g, body_m, body_c, body_I, m_hand, accel_b, grav, eps, L_q,
                 L_M[1 + k, j, i] = s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cholesky(A, Lw):
     """Cholesky factor of a symmetric positive definite ``A`` into ``Lw`` (lower), in place."""
     n = A.shape[0]
@@ -266,7 +267,7 @@ def cholesky(A, Lw):
             Lw[i, j] = v / d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cholesky_solve(Lw, b, out):
     """Solve ``L L^T x = b`` with the factor of :func:`cholesky`; ``out`` receives x."""
     n = Lw.shape[0]
@@ -291,7 +292,7 @@ def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def window_energy(q, qd, L_q, L_M, L_tg, L_V):
     """Kinetic plus potential energy of the linearized model at (q, qd), J."""
     dq = q - L_q
@@ -307,11 +308,11 @@ def window_energy(q, qd, L_q, L_M, L_tg, L_V):
     return T + V
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale, C_leak_s,
             C_leak_e, leak_mult, valve_ch, pp, q, qd, pmom, qdd, acc_filt, cyl, mp, q_min, q_max,
             pat, L_q, L_M, L_tg, L_J, L_Jc, L_l, L_x, L_R, m_leak_out, m_exh_out, f_out,
-            work):
+            work, tmp):
     """Integrate the arm and its pneumatics for ``n_sub`` substeps of ``h`` seconds.
 
     State arrays (``spool``, ``delay_buf``, ``p``, ``q``, ``qd``, ``pmom``, ``qdd``,
@@ -320,7 +321,7 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
     specific force of the four accelerometer channels (m/s^2), filtered once per call
     (one call per tick);
     ``f_out`` (4,) the last net cylinder forces (pneumatic minus friction, N); ``work``
-    is scratch of shape (4, n_chambers).
+    (4, n_chambers) and ``tmp`` (at least 108,) are scratch.
 
     Returns
     -------
@@ -333,21 +334,27 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
     V = work[2]
     Vdot = work[3]
     pw = work[0:2]
-    dq = np.empty(4)
-    M = np.empty((4, 4))
-    Jc = np.empty((4, 4))
-    Jh = np.empty((3, 4))
-    tau = np.empty(4)
-    l = np.empty(4)  # noqa: E741
-    s = np.empty(4)
-    sd = np.empty(4)
-    f = np.empty(4)
-    qd_new = np.empty(4)
-    qd_old = np.empty(4)
-    pm = np.empty(4)
-    Lw = np.zeros((4, 4))
-    v_h0 = np.zeros(3)
-    v_30 = np.zeros(3)
+    # Temporaries live in the caller's scratch (an allocation costs as much as the
+    # arithmetic of a substep here).
+    dq = tmp[0:4]
+    M = tmp[4:20].reshape((4, 4))
+    Jc = tmp[20:36].reshape((4, 4))
+    Jh = tmp[36:48].reshape((3, 4))
+    tau = tmp[48:52]
+    l = tmp[52:56]  # noqa: E741
+    s = tmp[56:60]
+    sd = tmp[60:64]
+    f = tmp[64:68]
+    qd_new = tmp[68:72]
+    qd_old = tmp[72:76]
+    pm = tmp[76:80]
+    Lw = tmp[80:96].reshape((4, 4))
+    v_h0 = tmp[96:99]
+    v_30 = tmp[99:102]
+    v_h1 = tmp[102:105]
+    v_31 = tmp[105:108]
+    for i in range(16):
+        tmp[80 + i] = 0.0
     _point_velocities(L_J, L_q, q, qd, v_h0, v_30)
     p_atm = mp[MP_P_ATM]
     grav = mp[MP_G]
@@ -466,8 +473,6 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
     # band limit as an exact one-pole step of the run's length. Filtering the run's
     # mean instead of every substep differs only above the RC's band.
     if n_sub > 0:
-        v_h1 = np.zeros(3)
-        v_31 = np.zeros(3)
         _point_velocities(L_J, L_q, q, qd, v_h1, v_31)
         T_run = n_sub * h
         dth = 0.0
@@ -496,7 +501,7 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
     return k_buf, m_used
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _point_velocities(L_J, L_q, q, qd, v_h, v_3):
     """Velocities of the hand point and accelerometer point 3 from the window's Jacobians."""
     for i in range(3):
@@ -531,32 +536,46 @@ def _layout(parts):
     return offsets, o
 
 
-#: State buffer ``S``: name -> (offset, shape).
+#: State buffer ``S``: name -> (offset, shape). ``u`` holds the voltages the valves get;
+#: ``out`` what the last tick reports: ring index, supply air (kg), largest ``|q - q_lin|``.
 S_LAYOUT, S_SIZE = _layout([
     ("q", (4,)), ("qd", (4,)), ("pmom", (4,)), ("qdd", (4,)), ("acc", (4,)), ("f", (4,)),
     ("p", (8,)), ("spool", (8, 2)), ("m_leak", (8,)), ("m_exh", (8,)), ("work", (4, 8)),
+    ("u", (8,)), ("out", (3,)), ("tmp", (108,)),
 ])
 #: Linearization buffer ``L``.
 L_LAYOUT, L_SIZE = _layout([
     ("q", (4,)), ("M", (5, 4, 4)), ("tg", (5, 4)), ("J", (5, 3, 3, 4)), ("Jc", (5, 4, 4)),
     ("l", (4,)), ("x", (4,)), ("R", (3, 3)), ("V", (1,)),
 ])
-#: Parameter buffer ``P``.
+#: Parameter buffer ``P``. ``scal``: substep (s), supply (Pa abs), leakage multiplier,
+#: tube delay (substeps); ``body``: the patient's arm mass at the hand (kg), the offset of
+#: accelerometer point 3 (m), gravity (m/s^2), the linearization's difference step (rad).
 P_LAYOUT, P_SIZE = _layout([
     ("pp", (PP_SIZE,)), ("mp", (MP_SIZE,)), ("cyl", (4, 7)), ("q_min", (4,)), ("q_max", (4,)),
     ("C_leak_s", (8,)), ("C_leak_e", (8,)), ("sup_scale", (8,)), ("pat", (PAT_SIZE,)),
+    ("scal", (4,)), ("g", (21, 3)), ("body_m", (5,)), ("body_c", (5, 3)), ("body_I", (5,)),
+    ("body", (4,)),
 ])
 
 _S = {k: v[0] for k, v in S_LAYOUT.items()}
 _L = {k: v[0] for k, v in L_LAYOUT.items()}
 _P = {k: v[0] for k, v in P_LAYOUT.items()}
 S_Q, S_QD, S_QDD, S_ACC, S_F, S_P = _S["q"], _S["qd"], _S["qdd"], _S["acc"], _S["f"], _S["p"]
-S_PMOM = _S["pmom"]
+S_PMOM, S_U, S_OUT, S_TMP = _S["pmom"], _S["u"], _S["out"], _S["tmp"]
 S_SPOOL, S_MLEAK, S_MEXH, S_WORK = _S["spool"], _S["m_leak"], _S["m_exh"], _S["work"]
 L_Q, L_M_, L_TG, L_J_ = _L["q"], _L["M"], _L["tg"], _L["J"]
 L_JC, L_L, L_X, L_R_, L_V_ = _L["Jc"], _L["l"], _L["x"], _L["R"], _L["V"]
 P_PP, P_MP, P_CYL, P_QMIN, P_QMAX = _P["pp"], _P["mp"], _P["cyl"], _P["q_min"], _P["q_max"]
 P_CLS, P_CLE, P_SUP, P_PAT = _P["C_leak_s"], _P["C_leak_e"], _P["sup_scale"], _P["pat"]
+P_SCAL, P_G, P_BM, P_BC, P_BI, P_BODY = (_P["scal"], _P["g"], _P["body_m"], _P["body_c"],
+                                         _P["body_I"], _P["body"])
+#: Indices into ``P[P_SCAL:]`` and ``P[P_BODY:]``.
+SC_H, SC_P_SUP, SC_LEAK, SC_DELAY = 0, 1, 2, 3
+BD_M_HAND, BD_ACCEL_B, BD_GRAV, BD_EPS = 0, 1, 2, 3
+
+#: The arm's valve i feeds chamber i.
+_ARM_VALVE_CH = np.arange(8, dtype=np.int64)
 
 
 def views(buf: np.ndarray, layout: dict) -> dict[str, np.ndarray]:
@@ -565,32 +584,71 @@ def views(buf: np.ndarray, layout: dict) -> dict[str, np.ndarray]:
             layout.items()}
 
 
-@numba.njit(cache=True)
-def arm_tick(n_sub, h, u_v, S, delay_buf, k_buf, n_delay, L, P, valve_ch, p_sup, leak_mult):
-    """:func:`arm_run` on packed buffers ``S`` (state), ``L`` (window), ``P`` (parameters).
+@numba.njit(cache=True, error_model="numpy")
+def arm_tick(n_sub, S, delay_buf, L, P):
+    """:func:`arm_run` for ``n_sub`` substeps on packed buffers (few arguments).
 
-    Returns
-    -------
-    k_buf : int
-        Ring-buffer index after the run.
-    m_supply_kg : float
-        Air drawn from the supply, kg.
-    dq_max : float
-        Largest ``|q - q_lin|`` after the run, rad (when to linearize anew).
+    ``S`` (state), ``L`` (window) and ``P`` (parameters) follow ``S_LAYOUT``,
+    ``L_LAYOUT`` and ``P_LAYOUT``; the valves get ``S[u]``. Afterwards ``S[out]`` holds
+    the ring-buffer index, the air drawn from the supply (kg) and the largest
+    ``|q - q_lin|`` (rad; when to linearize anew).
     """
     k_buf, m_used = arm_run(
-        n_sub, h, u_v, S[S_SPOOL:S_SPOOL + 16].reshape((8, 2)), delay_buf, k_buf, n_delay,
-        S[S_P:S_P + 8], p_sup, P[P_SUP:P_SUP + 8], P[P_CLS:P_CLS + 8], P[P_CLE:P_CLE + 8],
-        leak_mult, valve_ch, P[P_PP:P_PP + PP_SIZE], S[S_Q:S_Q + 4], S[S_QD:S_QD + 4],
-        S[S_PMOM:S_PMOM + 4], S[S_QDD:S_QDD + 4], S[S_ACC:S_ACC + 4],
+        n_sub, P[P_SCAL + SC_H], S[S_U:S_U + 8], S[S_SPOOL:S_SPOOL + 16].reshape((8, 2)),
+        delay_buf, int(S[S_OUT]), int(P[P_SCAL + SC_DELAY]), S[S_P:S_P + 8],
+        P[P_SCAL + SC_P_SUP], P[P_SUP:P_SUP + 8], P[P_CLS:P_CLS + 8], P[P_CLE:P_CLE + 8],
+        P[P_SCAL + SC_LEAK], _ARM_VALVE_CH, P[P_PP:P_PP + PP_SIZE], S[S_Q:S_Q + 4],
+        S[S_QD:S_QD + 4], S[S_PMOM:S_PMOM + 4], S[S_QDD:S_QDD + 4], S[S_ACC:S_ACC + 4],
         P[P_CYL:P_CYL + 28].reshape((4, 7)),
         P[P_MP:P_MP + MP_SIZE], P[P_QMIN:P_QMIN + 4], P[P_QMAX:P_QMAX + 4],
         P[P_PAT:P_PAT + PAT_SIZE], L[L_Q:L_Q + 4], L[L_M_:L_M_ + 80].reshape((5, 4, 4)),
         L[L_TG:L_TG + 20].reshape((5, 4)), L[L_J_:L_J_ + 180].reshape((5, 3, 3, 4)),
         L[L_JC:L_JC + 80].reshape((5, 4, 4)), L[L_L:L_L + 4], L[L_X:L_X + 4],
         L[L_R_:L_R_ + 9].reshape((3, 3)), S[S_MLEAK:S_MLEAK + 8], S[S_MEXH:S_MEXH + 8],
-        S[S_F:S_F + 4], S[S_WORK:S_WORK + 32].reshape((4, 8)))
+        S[S_F:S_F + 4], S[S_WORK:S_WORK + 32].reshape((4, 8)), S[S_TMP:S_TMP + 108])
     dq_max = 0.0
     for i in range(4):
         dq_max = max(dq_max, abs(S[S_Q + i] - L[L_Q + i]))
-    return k_buf, m_used, dq_max
+    S[S_OUT] = k_buf
+    S[S_OUT + 1] = m_used
+    S[S_OUT + 2] = dq_max
+
+
+@numba.njit(cache=True, error_model="numpy")
+def arm_relinearize(S, L, P, carry_momentum):
+    """Linearize the arm anew about ``S[q]`` (:func:`arm_linearize`), keeping q_dot.
+
+    With ``carry_momentum`` the velocity is taken from the old window's momentum,
+    ``q_dot = M_old(q)^-1 p`` (the state is ``p``); otherwise ``S[qd]`` is the velocity
+    to keep. Then ``p = M_new(q) q_dot``, so the motion is continuous across windows.
+    """
+    q = S[S_Q:S_Q + 4]
+    qd = S[S_QD:S_QD + 4]
+    pmom = S[S_PMOM:S_PMOM + 4]
+    L_q = L[L_Q:L_Q + 4]
+    L_M = L[L_M_:L_M_ + 80].reshape((5, 4, 4))
+    tmp = S[S_TMP:S_TMP + 108]
+    if carry_momentum:
+        M = tmp[4:20].reshape((4, 4))
+        Lw = tmp[80:96].reshape((4, 4))
+        for i in range(4):
+            for j in range(4):
+                m = L_M[0, i, j]
+                for k in range(4):
+                    m += L_M[1 + k, i, j] * (q[k] - L_q[k])
+                M[i, j] = m
+        cholesky(M, Lw)
+        cholesky_solve(Lw, pmom, qd)
+    body = P[P_BODY:P_BODY + 4]
+    arm_linearize(q.copy(), P[P_G:P_G + 63].reshape((21, 3)), P[P_BM:P_BM + 5],
+                  P[P_BC:P_BC + 15].reshape((5, 3)), P[P_BI:P_BI + 5], body[BD_M_HAND],
+                  body[BD_ACCEL_B], body[BD_GRAV], body[BD_EPS], L_q, L_M,
+                  L[L_TG:L_TG + 20].reshape((5, 4)), L[L_J_:L_J_ + 180].reshape((5, 3, 3, 4)),
+                  L[L_JC:L_JC + 80].reshape((5, 4, 4)), L[L_L:L_L + 4], L[L_X:L_X + 4],
+                  L[L_R_:L_R_ + 9].reshape((3, 3)), L[L_V_:L_V_ + 1])
+    for i in range(4):
+        v = 0.0
+        for j in range(4):
+            v += L_M[0, i, j] * qd[j]
+        pmom[i] = v
+    S[S_OUT + 2] = 0.0

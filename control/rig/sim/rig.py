@@ -16,13 +16,13 @@ from control.clock import Clock
 from control.laws.kinematics import arm_kinematics, body_jacobians, link_transforms
 from control.params import geometry as geo
 from control.params.physical import IN_TO_M
-from control.rig.base import Reading, RigInfo
+from control.rig.base import SAFE_VOLTAGE_V, Reading, RigInfo
 from control.rig.sim import mechanics as mech
 from control.rig.sim.lifecycle import SimRigBase, leak_conductances
 from control.rig.sim.params import SimConfig
 from control.rig.sim.patient import Patient
 from control.rig.sim.pneumatics import pack_pneumatic_params
-from control.rig.sim.sensors import AccelSensors, PotSensors, PressureSensors
+from control.rig.sim.sensors import AccelSensors, ArmSensors, PotSensors, PressureSensors
 
 __all__ = ["ARM_SIM_INFO", "SimRig"]
 
@@ -64,15 +64,20 @@ class SimRig(SimRigBase):
         self.geometry = geo.arm_geometry(pc.upper_arm_in * IN_TO_M,
                                          pc.shoulder_offset_in * IN_TO_M,
                                          np.asarray(ac.hand_in) * IN_TO_M)
-        self._g = np.ascontiguousarray(self.geometry.packed(), dtype=np.float64).copy()
+        self._g = pv["g"]
+        self._g[:] = self.geometry.packed()
         # bodies: masses, inertias, centre-of-mass offsets along each link
-        self._body_m = np.asarray(ac.link_mass_kg, dtype=np.float64)
-        self._body_I = np.asarray(ac.link_inertia_kg_m2, dtype=np.float64)
+        self._body_m, self._body_I, self._body_c = pv["body_m"], pv["body_I"], pv["body_c"]
+        self._body_m[:] = ac.link_mass_kg
+        self._body_I[:] = ac.link_inertia_kg_m2
         q_pts = self.geometry.q
         origins = [q_pts[0], q_pts[1], q_pts[2], q_pts[3], self.geometry.q_arm_m]
         nexts = [q_pts[1], q_pts[2], q_pts[3], q_pts[4], self.geometry.q_arm_m]
-        self._body_c = np.array([ac.com_fraction * (n - o) for o, n in zip(origins, nexts,
-                                                                            strict=True)])
+        self._body_c[:] = [ac.com_fraction * (n - o) for o, n in zip(origins, nexts, strict=True)]
+        self._body = pv["body"]
+        self._body[mech.BD_ACCEL_B] = geo.ACCEL_BASELINE_M
+        self._body[mech.BD_GRAV] = ac.gravity_m_s2
+        self._body[mech.BD_EPS] = _EPS_RAD
         # cylinders: the controller's geometry, the plant's own dead volumes
         tube_v = math.pi / 4 * cfg.rig.tube_bore_m**2 * cfg.rig.tube_length_m
         vd = cfg.cylinder.dead_volume_m3 + tube_v
@@ -100,12 +105,17 @@ class SimRig(SimRigBase):
         self._pp[:] = pack_pneumatic_params(cfg.gas, cfg.valve)
         self.C_leak_s, self.C_leak_e = pv["C_leak_s"], pv["C_leak_e"]
         self.C_leak_s[:], self.C_leak_e[:] = leak_conductances(cfg, 8, self.rng)
-        self._valve_ch = np.arange(8, dtype=np.int64)
         self._sup_scale = pv["sup_scale"]
         self._sup_scale[:] = 1.0
-        self._n_delay = round(cfg.rig.tube_length_m / cfg.gas.c_sound_m_s / self.dt_sub_s)
-        self._delay_buf = np.full((8, self._n_delay + 1), -1.0)
-        self._k_buf = 0
+        self._scal = pv["scal"]
+        self._scal[mech.SC_H] = self.dt_sub_s
+        self._scal[mech.SC_P_SUP] = self.p_supply_pa
+        n_delay = round(cfg.rig.tube_length_m / cfg.gas.c_sound_m_s / self.dt_sub_s)
+        self._scal[mech.SC_DELAY] = n_delay
+        self._delay_buf = np.full((8, n_delay + 1), -1.0)
+        self._out = sv["out"]  # ring index, supply air of the last run (kg), |q - q_lin|
+        self._u = sv["u"]
+        self._u[:] = SAFE_VOLTAGE_V
         self._spool = sv["spool"]
         self._spool[:, 0] = -1.0  # resting in the safe state (0 V)
         self._p = sv["p"]
@@ -143,7 +153,7 @@ class SimRig(SimRigBase):
         self._pots = PotSensors(4, cfg.sensor, cfg.rig, self.rng)
         self._accels = AccelSensors(4, cfg.sensor, cfg.rig, cfg.integration.tick_s, self.rng)
         self._p_sensors = PressureSensors(9, cfg.sensor, cfg.rig, self.rng)
-        self._p_true9 = np.full(9, self.p_supply_pa)
+        self._sensors = ArmSensors(self._pots, self._accels, self._p_sensors, self.rng)
         self._linearize()
         self._acc[2] = ac.gravity_m_s2  # at rest the vertical channel feels 1 g
         self._acc[:2] = 0.0
@@ -151,24 +161,17 @@ class SimRig(SimRigBase):
     # ------------------------------------------------------------------ plant
     def _linearize(self) -> None:
         """Linearize anew about the current q, keeping q_dot continuous (p = M q_dot)."""
-        if self.n_linearizations:
-            dq = self._q - self._L_q
-            M_old = self._L_M[0] + np.tensordot(dq, self._L_M[1:], axes=1)
-            self._qd[:] = mech.solve_spd(M_old, self._pmom.copy())
-        mech.arm_linearize(self._q, self._g, self._body_m, self._body_c, self._body_I,
-                           self.patient.arm_mass_kg, geo.ACCEL_BASELINE_M,
-                           self.config.arm.gravity_m_s2, _EPS_RAD, self._L_q, self._L_M,
-                           self._L_tg, self._L_J, self._L_Jc, self._L_l, self._L_x,
-                           self._L_R, self._L_V)
+        self._body[mech.BD_M_HAND] = self.patient.arm_mass_kg
+        mech.arm_relinearize(self._S, self._Lb, self._P, self.n_linearizations > 0)
         self.n_linearizations += 1
-        self._dq_max = 0.0
-        self._pmom[:] = self._L_M[0] @ self._qd
 
     def _advance(self, n_sub: int) -> None:
         relin = self.config.arm.relin_rad
+        out = self._out
+        self._scal[mech.SC_LEAK] = self._leak_mult()
         while n_sub > 0:
             n = min(n_sub, self._tick_sub)
-            if self._dq_max > relin:
+            if out[2] > relin:
                 self._linearize()
             t = self.t_plant_s
             on_table = False
@@ -186,11 +189,8 @@ class SimRig(SimRigBase):
                                         - a.table_c_n_s_m * vz)
                 self._table_last_z = x_h[2]
             self._on_table = on_table
-            self._k_buf, m_used, self._dq_max = mech.arm_tick(
-                n, self.dt_sub_s, self._u, self._S, self._delay_buf, self._k_buf,
-                self._n_delay, self._Lb, self._P, self._valve_ch, self.p_supply_pa,
-                self._leak_mult())
-            self._air_used_kg += m_used
+            mech.arm_tick(n, self._S, self._delay_buf, self._Lb, self._P)
+            self._air_used_kg += out[1]
             n_sub -= n
             # plant time for the patient's clock inside one _advance call
             self._n_local += n
@@ -214,11 +214,8 @@ class SimRig(SimRigBase):
 
     # ------------------------------------------------------------------ sensors
     def _sample(self, seq: int, t_s: float) -> Reading:
-        self._p_true9[:8] = self._p
-        p_meas = self._p_sensors.sample(self._p_true9)
-        return Reading(seq=seq, t_s=t_s, pot_v=self._pots.sample(self._q),
-                       accel_v=self._accels.sample(self._acc),
-                       p_chamber_pa=p_meas[:8], p_supply_pa=float(p_meas[8]))
+        v = self._sensors.sample(self._q, self._acc, self._p, self.p_supply_pa)
+        return Reading(seq, t_s, v[0:4], v[4:8], v[8:16], float(v[16]))
 
     # ------------------------------------------------------------------ sim extras
     def patient_geometry(self) -> dict[str, float]:

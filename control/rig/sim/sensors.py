@@ -18,6 +18,7 @@ from control.rig.sim.params import BenchConfig, RigConfig, SensorConfig
 
 __all__ = [
     "AccelSensors",
+    "ArmSensors",
     "FlowSensor",
     "LoadCell",
     "NoiseBank",
@@ -38,8 +39,8 @@ class NoiseBank:
         self._rng = rng
         self._width = width
         self._block = block
-        self._buf = rng.standard_normal((block, width))
-        self._k = 0
+        self._buf = np.empty((0, width))
+        self._k = block  # the first block is drawn by the first call, not by the builder
 
     def next(self) -> np.ndarray:
         """The next row of ``width`` independent standard normal numbers."""
@@ -59,7 +60,7 @@ def quantize_adc(v: np.ndarray, bits: int, range_v: float) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _adc(v, lsb, max_code, out):
     """Round to the nearest ADC code (0..max_code) and back to volts, into ``out``."""
     for i in range(v.shape[0]):
@@ -71,14 +72,14 @@ def _adc(v, lsb, max_code, out):
         out[i] = c * lsb
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pot_volts(q, v0, gain, noise_v, w, lsb, max_code, out):
     for i in range(q.shape[0]):
         out[i] = v0[i] + gain[i] * q[i] + noise_v * w[i]
     _adc(out, lsb, max_code, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _accel_volts(a, n, a_pole, sigma, w, v0, alpha, bias, v_min, v_max, lsb, max_code, out):
     b = np.sqrt(1.0 - a_pole * a_pole) * sigma
     for i in range(a.shape[0]):
@@ -191,3 +192,69 @@ class FlowSensor:
         self._y = self.a_pole * self._y + (1.0 - self.a_pole) * slpm
         y = self._y + self.noise * self._bank.next()[0]
         return float(min(max(y, 0.0), self.cfg.flow_max_slpm))
+
+
+# Packed parameters of the arm's sensors (ArmSensors.SP), by offset.
+_SP_POT_V0, _SP_POT_GAIN, _SP_ACC_ALPHA, _SP_ACC_BIAS, _SP_P_OFF = 0, 4, 8, 12, 16
+_SP_SCAL = 25  # pot noise, ADC lsb, ADC max code, accel sigma, pole, V0, v_min, v_max, p noise
+_SP_SIZE = _SP_SCAL + 9
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _arm_sample(q, acc, p_true, p_supply, SP, acc_state, w, out):
+    """All 17 channels of the arm in one call: pots (4), accelerometers (4), pressures (9).
+
+    ``w`` holds 17 standard normal numbers; ``acc_state`` is the accelerometers' AR(1)
+    noise (updated). ``out[16]`` is the supply transducer.
+    """
+    lsb = SP[_SP_SCAL + 1]
+    max_code = SP[_SP_SCAL + 2]
+    noise_pot = SP[_SP_SCAL]
+    for i in range(4):
+        out[i] = SP[_SP_POT_V0 + i] + SP[_SP_POT_GAIN + i] * q[i] + noise_pot * w[i]
+    sigma = SP[_SP_SCAL + 3]
+    a_pole = SP[_SP_SCAL + 4]
+    b = np.sqrt(1.0 - a_pole * a_pole) * sigma
+    for i in range(4):
+        acc_state[i] = a_pole * acc_state[i] + b * w[4 + i]
+        v = (SP[_SP_SCAL + 5] + (acc[i] + acc_state[i]) / SP[_SP_ACC_ALPHA + i]
+             + SP[_SP_ACC_BIAS + i])
+        out[4 + i] = min(max(v, SP[_SP_SCAL + 6]), SP[_SP_SCAL + 7])
+    _adc(out[0:8], lsb, max_code, out[0:8])
+    noise_p = SP[_SP_SCAL + 8]
+    for i in range(8):
+        out[8 + i] = p_true[i] + SP[_SP_P_OFF + i] + noise_p * w[8 + i]
+    out[16] = p_supply + SP[_SP_P_OFF + 8] + noise_p * w[16]
+
+
+class ArmSensors:
+    """The arm's sensors sampled in one compiled call (one 17-wide noise stream).
+
+    The fixed errors are those of ``pots``, ``accels`` and ``pressures`` (the objects
+    keep them as the truth); their attributes are views into the packed ``SP``.
+    """
+
+    def __init__(self, pots: PotSensors, accels: AccelSensors, pressures: PressureSensors,
+                 rng: np.random.Generator) -> None:
+        self.pots, self.accels, self.pressures = pots, accels, pressures
+        SP = np.zeros(_SP_SIZE)
+        views = {"v0_true": (pots, _SP_POT_V0, 4), "gain_true": (pots, _SP_POT_GAIN, 4),
+                 "alpha_true": (accels, _SP_ACC_ALPHA, 4), "bias_v": (accels, _SP_ACC_BIAS, 4),
+                 "offset_pa": (pressures, _SP_P_OFF, 9)}
+        for name, (obj, o, n) in views.items():
+            SP[o:o + n] = getattr(obj, name)
+            setattr(obj, name, SP[o:o + n])
+        bits = pots.cfg.adc_bits
+        SP[_SP_SCAL:] = (pots.noise_v, pots.cfg.adc_range_v / 2**bits, float(2**bits - 1),
+                         accels.sigma_m_s2, accels.a_pole, geo.ACCEL_V0, accels.v_min,
+                         accels.v_max, pressures.noise_pa)
+        self.SP = SP
+        self._bank = NoiseBank(rng, 17)
+
+    def sample(self, q_rad: np.ndarray, acc_m_s2: np.ndarray, p_chamber_pa: np.ndarray,
+               p_supply_pa: float) -> np.ndarray:
+        """A new (17,) array: pot volts, accelerometer volts, chamber and supply Pa."""
+        out = np.empty(17)
+        _arm_sample(q_rad, acc_m_s2, p_chamber_pa, p_supply_pa, self.SP, self.accels._n,
+                    self._bank.next(), out)
+        return out
