@@ -309,11 +309,16 @@ def window_energy(q, qd, L_q, L_M, L_tg, L_V):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale, C_leak_s,
-            C_leak_e, leak_mult, valve_ch, pp, q, qd, pmom, qdd, acc_filt, cyl, mp, q_min, q_max,
-            pat, L_q, L_M, L_tg, L_J, L_Jc, L_l, L_x, L_R, m_leak_out, m_exh_out, f_out,
-            work, tmp):
+def arm_run(n_sub, h, mech_every, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale,
+            C_leak_s, C_leak_e, leak_mult, valve_ch, pp, q, qd, pmom, qdd, acc_filt, cyl, mp,
+            q_min, q_max, pat, L_q, L_M, L_tg, L_J, L_Jc, L_l, L_x, L_R, m_leak_out, m_exh_out,
+            f_out, work, tmp):
     """Integrate the arm and its pneumatics for ``n_sub`` substeps of ``h`` seconds.
+
+    The pneumatics (spools, tube delay, chamber pressures) take every substep; the
+    mechanics one step per ``mech_every`` substeps (multirate: the arm's fastest mode,
+    the pneumatic spring at a few hundred rad/s, is far slower than the chambers'
+    pressure loop and the spools, physics.md).
 
     State arrays (``spool``, ``delay_buf``, ``p``, ``q``, ``qd``, ``pmom``, ``qdd``,
     ``acc_filt``) are updated in place. The momentum ``pmom = M q_dot`` is the state;
@@ -359,7 +364,13 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
     p_atm = mp[MP_P_ATM]
     grav = mp[MP_G]
     m_used = 0.0
-    for _ in range(n_sub):
+    i_sub = 0
+    while i_sub < n_sub:
+        # One mechanics step of ``mech_every`` substeps (fewer at the end of the run),
+        # then that many pneumatic substeps with its volumes and volume rates.
+        k_sub = min(mech_every, n_sub - i_sub)
+        hm = k_sub * h
+        i_sub += k_sub
         for i in range(4):
             dq[i] = q[i] - L_q[i]
         # --- Taylor model of the window
@@ -442,19 +453,19 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
             for a in range(4):
                 for b in range(4):
                     gk += qd[a] * L_M[1 + i, a, b] * qd[b]
-            pm[i] = pmom[i] + h * (tau[i] + 0.5 * gk)
+            pm[i] = pmom[i] + hm * (tau[i] + 0.5 * gk)
         cholesky_solve(Lw, pm, qd_new)
         for i in range(4):
             gk = 0.0
             for a in range(4):
                 for b in range(4):
                     gk += qd_new[a] * L_M[1 + i, a, b] * qd_new[b]
-            pmom[i] += h * (tau[i] + 0.5 * gk)
+            pmom[i] += hm * (tau[i] + 0.5 * gk)
         cholesky_solve(Lw, pmom, qd_new)
         for i in range(4):
-            qdd[i] = (qd_new[i] - qd_old[i]) / h
+            qdd[i] = (qd_new[i] - qd_old[i]) / hm
             qd[i] = qd_new[i]
-            q[i] += h * qd_new[i]
+            q[i] += hm * qd_new[i]
         # --- pneumatics with the new velocity
         for c in range(4):
             sdc = 0.0
@@ -464,10 +475,11 @@ def arm_run(n_sub, h, u_v, spool, delay_buf, k_buf, n_delay, p, p_sup, sup_scale
             Vdot[2 * c] = cyl[c, CY_AA] * sdc
             V[2 * c + 1] = cyl[c, CY_VDB] + cyl[c, CY_AB] * max(cyl[c, CY_STROKE] - s[c], 0.0)
             Vdot[2 * c + 1] = -cyl[c, CY_AB] * sdc
-        k_buf = (k_buf + 1) % n_buf
-        m_used += h * pneumatic_substep(h, u_v, spool, delay_buf, k_buf, n_delay, p, V, Vdot,
-                                        p_sup, sup_scale, C_leak_s, C_leak_e, leak_mult,
-                                        valve_ch, pp, m_leak_out, m_exh_out, pw)
+        for _ in range(k_sub):
+            k_buf = (k_buf + 1) % n_buf
+            m_used += h * pneumatic_substep(h, u_v, spool, delay_buf, k_buf, n_delay, p, V,
+                                            Vdot, p_sup, sup_scale, C_leak_s, C_leak_e,
+                                            leak_mult, valve_ch, pp, m_leak_out, m_exh_out, pw)
     # --- accelerometers: the specific force at the hand and at point 3, averaged over
     # the run (the change of the points' velocities over its duration), then the RC
     # band limit as an exact one-pole step of the run's length. Filtering the run's
@@ -549,12 +561,13 @@ L_LAYOUT, L_SIZE = _layout([
     ("l", (4,)), ("x", (4,)), ("R", (3, 3)), ("V", (1,)),
 ])
 #: Parameter buffer ``P``. ``scal``: substep (s), supply (Pa abs), leakage multiplier,
-#: tube delay (substeps); ``body``: the patient's arm mass at the hand (kg), the offset of
-#: accelerometer point 3 (m), gravity (m/s^2), the linearization's difference step (rad).
+#: tube delay (substeps), substeps per mechanics step; ``body``: the patient's arm mass at
+#: the hand (kg), the offset of accelerometer point 3 (m), gravity (m/s^2), the
+#: linearization's difference step (rad).
 P_LAYOUT, P_SIZE = _layout([
     ("pp", (PP_SIZE,)), ("mp", (MP_SIZE,)), ("cyl", (4, 7)), ("q_min", (4,)), ("q_max", (4,)),
     ("C_leak_s", (8,)), ("C_leak_e", (8,)), ("sup_scale", (8,)), ("pat", (PAT_SIZE,)),
-    ("scal", (4,)), ("g", (21, 3)), ("body_m", (5,)), ("body_c", (5, 3)), ("body_I", (5,)),
+    ("scal", (5,)), ("g", (21, 3)), ("body_m", (5,)), ("body_c", (5, 3)), ("body_I", (5,)),
     ("body", (4,)),
 ])
 
@@ -571,7 +584,7 @@ P_CLS, P_CLE, P_SUP, P_PAT = _P["C_leak_s"], _P["C_leak_e"], _P["sup_scale"], _P
 P_SCAL, P_G, P_BM, P_BC, P_BI, P_BODY = (_P["scal"], _P["g"], _P["body_m"], _P["body_c"],
                                          _P["body_I"], _P["body"])
 #: Indices into ``P[P_SCAL:]`` and ``P[P_BODY:]``.
-SC_H, SC_P_SUP, SC_LEAK, SC_DELAY = 0, 1, 2, 3
+SC_H, SC_P_SUP, SC_LEAK, SC_DELAY, SC_MECH = 0, 1, 2, 3, 4
 BD_M_HAND, BD_ACCEL_B, BD_GRAV, BD_EPS = 0, 1, 2, 3
 
 #: The arm's valve i feeds chamber i.
@@ -594,7 +607,8 @@ def arm_tick(n_sub, S, delay_buf, L, P):
     ``|q - q_lin|`` (rad; when to linearize anew).
     """
     k_buf, m_used = arm_run(
-        n_sub, P[P_SCAL + SC_H], S[S_U:S_U + 8], S[S_SPOOL:S_SPOOL + 16].reshape((8, 2)),
+        n_sub, P[P_SCAL + SC_H], int(P[P_SCAL + SC_MECH]), S[S_U:S_U + 8],
+        S[S_SPOOL:S_SPOOL + 16].reshape((8, 2)),
         delay_buf, int(S[S_OUT]), int(P[P_SCAL + SC_DELAY]), S[S_P:S_P + 8],
         P[P_SCAL + SC_P_SUP], P[P_SUP:P_SUP + 8], P[P_CLS:P_CLS + 8], P[P_CLE:P_CLE + 8],
         P[P_SCAL + SC_LEAK], _ARM_VALVE_CH, P[P_PP:P_PP + PP_SIZE], S[S_Q:S_Q + 4],

@@ -245,8 +245,8 @@ class IntegrationConfig:
 
     dt_sub_s: float = _p(1e-4, "s", "physics.md (50-100 us)", 1e-6, 1e-3,
                          doc="pneumatic substep")
-    mech_every: int = _p(1, "substeps", "assumed (?)", 1, 100,
-                         doc="mechanics step = mech_every * dt_sub_s")
+    mech_every: int = _p(2, "substeps", "physics.md: spring 100-400 rad/s, 0.08 rad a step",
+                         1, 100, doc="mechanics step = mech_every * dt_sub_s")
     max_catchup_s: float = _p(0.05, "s", "brief", 1e-3, 10.0,
                               doc="longest stretch one read() integrates")
     tick_s: float = _p(0.001, "s", "1 kHz loop", 1e-5, 1.0)

@@ -112,6 +112,7 @@ class SimRig(SimRigBase):
         self._scal[mech.SC_P_SUP] = self.p_supply_pa
         n_delay = round(cfg.rig.tube_length_m / cfg.gas.c_sound_m_s / self.dt_sub_s)
         self._scal[mech.SC_DELAY] = n_delay
+        self._scal[mech.SC_MECH] = cfg.integration.mech_every
         self._delay_buf = np.full((8, n_delay + 1), -1.0)
         self._out = sv["out"]  # ring index, supply air of the last run (kg), |q - q_lin|
         self._u = sv["u"]

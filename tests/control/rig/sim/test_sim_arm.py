@@ -259,3 +259,26 @@ def test_accelerometer_baseline_gives_angular_acceleration_about_z():
     lhs = e_x @ (J[0] - J[2]) / geo.ACCEL_BASELINE_M  # per unit q_ddot, no q_dot
     _, J_e, _, _ = arm_kinematics(q, rig._g)
     assert lhs == pytest.approx(J_e[3], abs=1e-9)
+
+
+def test_multirate_mechanics_follow_the_single_rate_solution():
+    """One mechanics step per two pneumatic substeps (the default) stays on the path of
+    one per substep: the arm falls and swings with chambers filling and venting."""
+    traces = {}
+    for every in (1, 2):
+        clock, rig = make({"integration": {"mech_every": every}})
+        rig.write(Command(1, np.array([7.0, 3.0, 6.0, 4.0, 2.0, 8.0, 5.5, 4.5])))
+        q, p = [], []
+        for _ in range(400):
+            clock.sleep_until(clock.now() + 1e-3)
+            rig.read()
+            st = rig.true_state()
+            q.append(st["q"])
+            p.append(st["pressures_pa"])
+        traces[every] = np.array(q), np.array(p)
+    (q1, p1), (q2, p2) = traces[1], traces[2]
+    travel = np.ptp(q1, axis=0).max()
+    assert travel > 0.05  # the arm really moves
+    assert np.abs(q2 - q1).max() < 0.01 * travel
+    assert np.abs(p2 - p1).max() < 2e3  # Pa, against swings of hundreds of kPa
+    assert np.ptp(p1) > 2e5
