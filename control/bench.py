@@ -117,6 +117,8 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
     Exactly the issue's figure: read, step, write in a plain loop, the arm tracking a
     1 Hz sine so the plant relinearizes as it moves; the runtime's own bookkeeping
     (telemetry, snapshots, supervisor) is measured separately as ``runtime_factor``.
+    ``tick_parts_us`` splits a tick into the rig's read (plant and sensors), making the
+    reference, the controller step and the write, from a second, shorter timed run.
     """
     from control import controller as ctl
     from control.compose import build_sim_runtime
@@ -133,22 +135,33 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
     state = ctl.initial_state(params, reading)
     sine = Sine(state.x_hat.copy(), 0, 0.025, 1.0, fade_in_s=0.0)
     t = 0.0
+    clk = time.perf_counter_ns
+    parts = np.zeros(4)  # ns in read, reference, step, write
 
-    def run(n: int) -> None:
+    def run(n: int, timed: bool = False) -> None:
         nonlocal t, state
         for _ in range(n):
+            t0 = clk()
             t += dt
             clock.sleep_until(t)
             r = rig.read()
+            t1 = clk()
             x, xd, xdd = sine(t)
-            u, state = ctl.step(r, Reference(RefMode.POSITION, x, xd, xdd), state, params, dt)
+            ref = Reference(RefMode.POSITION, x, xd, xdd)
+            t2 = clk()
+            u, state = ctl.step(r, ref, state, params, dt)
+            t3 = clk()
             rig.write(Command(0, u))
+            if timed:
+                parts[:] += (t1 - t0, t2 - t1, t3 - t2, clk() - t3)
 
     run(200)  # load compiled code
     n = int(seconds / dt)
     t0 = time.perf_counter()
     run(n)
     wall = time.perf_counter() - t0
+    run(n // 4, timed=True)  # where the time goes (the clock calls cost a little)
+    per_tick_us = parts / (n // 4) / 1e3
     # the same with the whole runtime around it
     runtime2, _ = build_sim_runtime(seed=1)
     runtime2.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
@@ -160,6 +173,9 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
         "simulated_s": seconds,
         "wall_s": wall,
         "realtime_factor": seconds / wall,
+        "tick_us": 1e6 * wall / n,
+        "tick_parts_us": dict(zip(("rig_read", "reference", "controller_step", "rig_write"),
+                                  map(float, per_tick_us), strict=True)),
         "runtime_wall_s": wall_rt,
         "runtime_factor": seconds / wall_rt,
     }
