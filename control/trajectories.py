@@ -76,7 +76,7 @@ class MinJerkBackForth:
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if t_s <= self.t0_s:
-            return self.x_a.copy(), np.zeros_like(self.x_a), np.zeros_like(self.x_a)
+            return self.x_a.copy(), np.zeros(self.x_a.shape), np.zeros(self.x_a.shape)
         k, rem = divmod(t_s - self.t0_s, self.duration_s)
         forward = int(k) % 2 == 0
         x0, x1 = (self.x_a, self.x_b) if forward else (self.x_b, self.x_a)
@@ -101,8 +101,8 @@ class Sine:
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = t_s - self.t0_s
         x = self.centre.copy()
-        xd = np.zeros_like(x)
-        xdd = np.zeros_like(x)
+        xd = np.zeros(x.shape)  # np.zeros_like costs ten times more on a 4-vector
+        xdd = np.zeros(x.shape)
         if t <= 0:
             return x, xd, xdd
         w = 2.0 * math.pi * self.frequency_hz

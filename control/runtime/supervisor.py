@@ -154,6 +154,20 @@ def _check_outputs(x_hat, xd_hat, F_des, f_des, dF_des, a_hat, lim, position_tas
     return 0
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _same_or_copy(raw, last):
+    """True when ``raw`` equals ``last`` exactly; otherwise copy it into ``last``."""
+    same = True
+    for i in range(raw.shape[0]):
+        if raw[i] != last[i]:
+            same = False
+            break
+    if not same:
+        for i in range(raw.shape[0]):
+            last[i] = raw[i]
+    return same
+
+
 @dataclass(frozen=True)
 class Trip:
     """A tripped rule with the values that tripped it."""
@@ -199,13 +213,16 @@ class Supervisor:
             self._last_seq = reading.seq
             # potentiometers where the rig has them, otherwise the pressure transducers
             raw = reading.pot_v if reading.pot_v.size else reading.p_chamber_pa
-            if self._last_raw is not None and np.array_equal(raw, self._last_raw):
+            last = self._last_raw
+            if last is None or last.shape != raw.shape:
+                self._same_raw = 0
+                self._last_raw = np.array(raw, dtype=np.float64)
+            elif _same_or_copy(raw, last):
                 self._same_raw += 1
                 if self._same_raw >= self.limits.stuck_ticks:
                     return self._trip(Rule.STUCK, pot_v=raw.tolist(), ticks=self._same_raw)
             else:
                 self._same_raw = 0
-                self._last_raw = raw.copy()
         return None
 
     def check_outputs(
