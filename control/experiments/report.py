@@ -110,6 +110,12 @@ def _fmt_mm(v: float) -> str:
     return f"{v * 1e3:.2f} mm"
 
 
+def _fmt_bias(m: dict[str, Any]) -> str:
+    """The mean offset of the controller's estimate from the true hand, x, y, z in mm."""
+    b = [v * 1e3 for v in m["estimate_bias_m"]]
+    return f"({b[0]:.1f}, {b[1]:.1f}, {b[2]:.1f}) mm, length {math.hypot(*b):.1f} mm"
+
+
 def _run_job(job: tuple[str, Scenario, bool]) -> tuple[str, Any, float]:
     """Run one job (in a worker process or here); the result loses its series unless kept."""
     from control.experiments.runner import run_scenario
@@ -371,6 +377,14 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
             if f == 2.0:
                 claims.append(Claim("Fig. 14, 2 Hz", "last-2-s RMS error at most 5 mm",
                                     _fmt_mm(last), bool(last <= 0.005)))
+            # the same claims on the controller's own estimate against the reference:
+            # what the paper could measure with its sensors (like the leakage rows)
+            mf, ml = m["rms_measured_error_first_m"], m["rms_measured_error_last_m"]
+            claims.append(Claim(f"Fig. 14, {f:g} Hz, measured", "the same on the error the "
+                                "controller measures (its estimate against the reference)",
+                                f"last {_fmt_mm(ml)}, first {_fmt_mm(mf)} (ratio "
+                                f"{ml / mf:.2f}); estimate bias {_fmt_bias(m)}{_trips(m)}",
+                                bool(ml <= mf / 3 and m["supervisor_trips"] == 0)))
         figs["fig14"] = str(fg.fig14(runs, p.sine_hz, out_dir / "fig14.png", LEAD_IN_S))
         for r in runs:
             r.series = {}
@@ -389,6 +403,13 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
                                 f"last {_fmt_mm(last)}, first {_fmt_mm(first)}, max last "
                                 f"{_fmt_mm(m['max_error_last_m'])}{_trips(m)}",
                                 bool(last <= 0.01 and last <= 0.5 * first
+                                     and m["supervisor_trips"] == 0)))
+            mf, ml = m["rms_measured_error_first_m"], m["rms_measured_error_last_m"]
+            claims.append(Claim(f"Fig. 15, {label}, measured", "the same on the error the "
+                                "controller measures (its estimate against the reference)",
+                                f"last {_fmt_mm(ml)}, first {_fmt_mm(mf)}; estimate bias "
+                                f"{_fmt_bias(m)}{_trips(m)}",
+                                bool(ml <= 0.01 and ml <= 0.5 * mf
                                      and m["supervisor_trips"] == 0)))
         figs["fig15"] = str(fg.fig15(runs, labels, out_dir / "fig15.png", LEAD_IN_S))
         for r in runs:

@@ -80,7 +80,7 @@ class _Recorder:
         self.f_meas = z(n) if not arm else z((n, 4))
         self.leak_hat = z((n, 8))
         if arm:
-            for name in ("x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"):
+            for name in ("x", "xd", "q", "x_hat", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"):
                 setattr(self, name, z((n, 4)))
 
     def add(self, tick: int, runtime, rig) -> None:
@@ -100,6 +100,7 @@ class _Recorder:
             self.x[i] = ts["x"]
             self.xd[i] = ts["x_dot"]
             self.q[i] = ts["q"]
+            self.x_hat[i] = s.x_hat  # the estimate the position law used (eq. 2)
             r = s.r_hat  # the Kalman estimate is always computed, whichever one is used
             self.x_kf[i] = r[:, 1]
             self.xd_kf[i] = r[:, 2]
@@ -118,7 +119,7 @@ class _Recorder:
         n = self.i
         names = ["p", "f_des", "f_true", "f_meas", "leak_hat"]
         if self.arm:
-            names += ["x", "xd", "q", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"]
+            names += ["x", "xd", "q", "x_hat", "x_kf", "xd_kf", "x_bw", "x_raw", "F_des"]
         out = {k: getattr(self, k)[:n].copy() for k in names}
         ticks = self.tick[:n]
         if tel is not None and tel["t_s"].shape[0] > int(ticks[-1]):
@@ -252,11 +253,20 @@ def _tracking_metrics(series, t0, kind, dt) -> dict[str, Any]:
     first = mt.window(t, 0.0, first_s)
     last = mt.window(t, end - last_s)
     err_norm = np.linalg.norm(e, axis=1)
+    # The controller's own view: its estimate x_hat (from its potentiometers and
+    # accelerometers) against the reference, which is all the paper could measure. It
+    # differs from the truth by the sensors' calibration errors (estimate_bias_m).
+    e_hat = series["x_hat"][:, :3] - series["x_des"][:, :3]
+    bias = series["x_hat"][on, :3] - series["x"][on, :3]
     return {
         "rms_error_m": mt.rms(e[on]),
         "rms_error_first_m": mt.rms(e[first]),
         "rms_error_last_m": mt.rms(e[last]),
         "max_error_last_m": float(err_norm[last].max()),
+        "rms_measured_error_m": mt.rms(e_hat[on]),
+        "rms_measured_error_first_m": mt.rms(e_hat[first]),
+        "rms_measured_error_last_m": mt.rms(e_hat[last]),
+        "estimate_bias_m": [float(v) for v in bias.mean(axis=0)],
         "control_effort_v_s": mt.control_effort_v_s(
             series["u"][series["t_u_s"] >= t0], dt),
     }

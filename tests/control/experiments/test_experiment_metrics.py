@@ -136,3 +136,24 @@ def test_vertical_map_agreement_takes_out_a_constant_load():
     assert offset == pytest.approx(25.0)
     corr, err, _ = m.map_agreement_vertical(learned + np.tile([3.0, -3.0], 20), deficit)
     assert err == pytest.approx(3.0)
+
+
+def test_tracking_error_is_reported_against_the_truth_and_as_the_controller_measures_it():
+    # the estimate follows the reference exactly while the true hand sits 3 mm off in x
+    # (a potentiometer calibration error): the truth-based error is 3 mm, the error the
+    # controller can measure with its own sensors is 0, and the bias names the difference
+    from control.experiments.runner import _tracking_metrics
+
+    t = _t(14.0)
+    x_des = np.zeros((t.size, 4))
+    x_des[:, 0] = 0.025 * np.sin(2 * math.pi * t)
+    x = x_des.copy()
+    x[:, 0] -= 0.003
+    series = {"t_s": t, "x_des": x_des, "x": x, "x_hat": x_des.copy(),
+              "u": np.full((t.size, 8), 5.0), "t_u_s": t}
+    out = _tracking_metrics(series, 1.0, "position_sine", DT)
+    assert out["rms_error_last_m"] == pytest.approx(0.003)
+    assert out["rms_error_first_m"] == pytest.approx(0.003)
+    assert out["rms_measured_error_last_m"] == pytest.approx(0.0, abs=1e-12)
+    assert out["rms_measured_error_first_m"] == pytest.approx(0.0, abs=1e-12)
+    assert out["estimate_bias_m"] == pytest.approx([0.003, 0.0, 0.0])
