@@ -1,8 +1,9 @@
 """Run one scenario through the runtime on the simulated clock and measure it.
 
 :func:`run_scenario` builds the rig and runtime with :func:`control.compose.build_sim_runtime`,
-starts the scenario's task, ticks the loop itself so that the plant's truth
-(``rig.true_state()``) and the controller's state are recorded side by side at every
+lets the runtime zero its pressure transducers on the vented rig (the arm held at its
+start pose meanwhile, see :func:`_zero_transducers`), starts the scenario's task, ticks
+the loop itself so that the plant's truth (``rig.true_state()``) and the controller's state are recorded side by side at every
 tick, and computes the metrics of issue 5 from those arrays
 (:mod:`control.experiments.metrics`).
 """
@@ -173,6 +174,10 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     runtime.run_for(0.0)  # configure and activate the rig
     if kind == "oscillate":
         rig.patient.set_oscillation(s.task["amplitude_m"], s.task["frequency_hz"])
+    zero = _zero_transducers(runtime, rig, arm)
+    # the telemetry of the zeroing ticks is not the run's
+    pre = runtime.telemetry_since(-math.inf)["t_s"]
+    t_pre = float(pre[-1]) if pre.shape[0] else -math.inf
     spec = task_spec(s)
     if spec is not None:
         runtime.start_task(TaskSpec(spec[0], spec[1]))
@@ -204,11 +209,12 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
         bar.close()
     events = [{"seq": e.seq, "t_s": e.t_s, "kind": e.kind, "data": e.data}
               for e in runtime.events_since(0)]
-    tel = None if kind == "reach_game" else runtime.telemetry_since(-math.inf)
+    tel = None if kind == "reach_game" else runtime.telemetry_since(t_pre)
     series = rec.arrays(tel, dt)
     started = [e["t_s"] for e in events if e["kind"] == "task_started"]
     t_task = started[0] if started else float(series["t_s"][0])
     metrics = _common_metrics(series, events, total_s, wall, rig)
+    metrics.update(zero)
     if kind in ("position_sine", "min_jerk"):
         metrics.update(_tracking_metrics(series, t_task + lead, kind, dt))
     elif kind == "oscillate":
@@ -225,6 +231,46 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
         metrics.update(_push_metrics(series, push_dir, s.task["push_n"], PUSH_SETTLE_S))
     runtime.close()
     return RunResult(s, metrics, series, events, wall, t_task)
+
+
+def _zero_transducers(runtime, rig, arm: bool) -> dict[str, Any]:
+    """Tick the vented rig until the runtime has zeroed its chamber transducers.
+
+    The runtime zeroes them by itself when the rig comes up (and a task asked for
+    meanwhile waits, :mod:`control.runtime.zeroing`); the runner waits for it before it
+    starts the scenario's task so that every scenario's task time starts at the same
+    state as before. A vented arm falls: while the transducers are zeroed the hand is
+    held at its start pose by its own static support wrench (a therapist holding the
+    arm; the simulated patient's ``static_support_wrench``), released when zeroing is
+    done. The rigs' true offsets are sim-only truth, reported beside the estimate.
+    """
+    z = runtime.zeroing
+    t0 = runtime.clock.now()
+    if z.settings is None:
+        return {"zeroing": z.state.value}
+    hold = arm and hasattr(rig, "patient")
+    if hold:
+        x0 = rig.true_state()["x"]
+        rig.push(rig.patient.static_support_wrench(x0), 3600.0)
+    limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
+    for _ in range(limit):
+        if z.done or runtime.mode.value == "fault":
+            break
+        runtime.tick()
+    if hold:
+        rig.push(np.zeros(4), 0.0)
+    n = rig.info.n_chambers
+    out: dict[str, Any] = {
+        "zeroing": z.state.value,
+        "zeroing_s": float(runtime.clock.now() - t0),
+        "p_offset_pa": [float(v) for v in z.offset_pa],
+    }
+    sensors = getattr(rig, "_p_sensors", None)
+    if sensors is not None:  # the simulated rig's truth
+        out["p_offset_true_pa"] = [float(v) for v in sensors.offset_pa[:n]]
+        out["p_offset_residual_pa"] = [float(a - b) for a, b in
+                                       zip(z.offset_pa, sensors.offset_pa[:n], strict=True)]
+    return out
 
 
 # --------------------------------------------------------------------- metric groups

@@ -105,6 +105,12 @@ class Snapshot:
     supervisor: str  #: "ok" or the reason of the last trip
     loop: LoopStats
     game: dict[str, Any] | None = None  #: reach game: target, score, reached, time left
+    #: Chamber transducer zeroing: "off", "venting", "averaging", "done" or "failed".
+    zeroing: str = "off"
+    #: Offsets taken off the chamber readings, Pa (zeros until zeroing is done), (8,).
+    p_offset_pa: np.ndarray | None = None
+    #: A task asked for before zeroing finished, waiting for it (its kind), else None.
+    task_pending: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +118,9 @@ class Event:
     """Something that happened in the loop: a trip, an e-stop, a target shown or reached.
 
     ``kind`` is one of ``"task_started"``, ``"task_stopped"``, ``"target_shown"``,
-    ``"target_reached"``, ``"trip"``, ``"estop"``, ``"reset"``; ``data`` holds the
+    ``"target_reached"``, ``"trip"``, ``"estop"``, ``"reset"``, ``"task_waiting"`` (a
+    task waits for the transducer zeroing), ``"zeroing"`` (a re-zero began) and
+    ``"zeroed"`` (offsets found: ``offset_pa``, ``noise_pa``); ``data`` holds the
     values that matter (the tripping values, the target position), plain JSON.
     """
 
@@ -139,6 +147,10 @@ class RuntimeFacade(Protocol):
 
     def reset(self) -> None:
         """Leave FAULT or ESTOPPED for INACTIVE (an explicit operator action)."""
+        ...
+
+    def rezero(self) -> None:
+        """Zero the chamber pressure transducers again (refused while a task runs)."""
         ...
 
     def set_params(self, changes: dict[str, Any]) -> None:

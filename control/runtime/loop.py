@@ -3,8 +3,11 @@
 :class:`Runtime` implements :class:`control.runtime.api.RuntimeFacade`. One tick:
 
 1. wait for the tick's start time (``clock.sleep_until``) and note how late it is;
-2. apply the commands that arrived in the mailbox since the last tick;
-3. read the rig; check sensor health;
+2. read the rig; take the chamber transducers' zero offsets off the pressures
+   (:mod:`control.runtime.zeroing`; until the zeroing is done, feed it the vented
+   readings); check sensor health;
+3. apply the commands that arrived in the mailbox since the last tick (a task asked for
+   before the zeroing is done waits for it);
 4. ask the task for a reference and run one controller step (in INACTIVE, FAULT and
    ESTOPPED only the estimator runs and the valves get the safe command);
 5. check the outputs; on a trip, enter FAULT and command the safe state this tick;
@@ -34,6 +37,12 @@ from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec, json
 from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
 from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
 from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
+from control.runtime.zeroing import (
+    PressureZeroing,
+    ZeroingSettings,
+    ZeroState,
+    controller_p_atm,
+)
 
 __all__ = ["Runtime"]
 
@@ -122,6 +131,10 @@ class Runtime:
         shows a target (the composition root hands it to the simulated patient).
     snapshot_every
         Publish a snapshot every this many ticks (and on every mode change).
+    zeroing
+        Timing and bounds of the chamber transducers' zeroing against atmosphere when
+        the rig comes up vented (:class:`control.runtime.zeroing.ZeroingSettings`);
+        ``None`` turns zeroing off (readings pass unchanged, tasks start at once).
     """
 
     def __init__(
@@ -135,6 +148,7 @@ class Runtime:
         on_target: Callable[[np.ndarray, float, float], None] | None = None,
         snapshot_every: int = 10,
         telemetry_capacity: int = 20_000,
+        zeroing: ZeroingSettings | None = ZeroingSettings(),  # frozen: one instance may be shared
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
@@ -169,6 +183,11 @@ class Runtime:
         self._seq = 0
         self._last_tick_start = 0.0
         self._restart_estimator = False
+        self.zeroing = PressureZeroing(rig.info.n_chambers, controller_p_atm(params),
+                                       self.period_s, zeroing)
+        self._zero_on = zeroing is not None
+        #: A task asked for while the transducers are being zeroed: it starts when done.
+        self._pending: TaskSpec | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def _ensure_rig(self) -> None:
@@ -237,11 +256,14 @@ class Runtime:
             self._overruns += 1
 
         trip: Trip | None = None
+        raw: Reading | None = None
         try:
-            reading = self.rig.read()
+            raw = self.rig.read()
         except RigLostError as exc:
-            reading = self._last_reading
+            reading = self._last_reading  # already corrected
             trip = Trip(Rule.RIG_LOST, "rig lost", {"error": str(exc)})
+        else:
+            reading = self.zeroing.correct(raw) if self._zero_on else raw
         if reading is None:  # lost before the first reading: nothing to estimate
             self._enter_fault(trip or Trip(Rule.RIG_LOST, "rig lost", {}))
             self._advance(t_start)
@@ -251,6 +273,17 @@ class Runtime:
             trip = self.supervisor.check_reading(reading)
         if trip is None and self.mode is Mode.ACTIVE:
             trip = self.supervisor.check_timing(lateness, self.period_s)
+        zeroing = self.zeroing
+        if trip is None and zeroing.in_progress and self.mode is not Mode.ACTIVE:
+            # the valves hold the safe state in every mode but ACTIVE: the chambers vent
+            trip = zeroing.feed(raw.p_chamber_pa)
+            if zeroing.done:
+                reading = zeroing.correct(raw)
+                self._last_reading = reading
+                # with the supply on, valve leakage holds a vented chamber a little above
+                # atmosphere and that excess is read as offset: record the supply
+                self._emit("zeroed", {**zeroing.status(), "p_supply_pa": raw.p_supply_pa})
+                self._publish()
 
         t_s = self._t_next
         sensors_ok = trip is None
@@ -264,6 +297,9 @@ class Runtime:
         # Commands are applied here, at the tick boundary, once the state exists (an
         # import before the first tick must land on the estimate of the first reading).
         self._drain_mailbox()
+        if self._pending is not None and zeroing.done and trip is None:
+            spec, self._pending = self._pending, None
+            self._start_task(spec)
         active = self.mode is Mode.ACTIVE and trip is None and self.task is not None
         if sensors_ok and self.state is not None:
             ref = self._reference(t_s) if active else self._observe_ref()
@@ -333,6 +369,7 @@ class Runtime:
 
     def _enter_fault(self, trip: Trip) -> None:
         self.rig.safe_state()
+        self._cancel_pending("fault")
         if self.mode in (Mode.FAULT, Mode.ESTOPPED):
             return
         self.last_trip = trip
@@ -353,6 +390,15 @@ class Runtime:
         except ValueError as exc:
             self._emit("refused", {"command": "start", "reason": str(exc)})
             return
+        if not self.zeroing.done:
+            # Pressing start right after power-up is normal: wait the second the zeroing
+            # takes (valves vented, mode INACTIVE) and then start, rather than refuse.
+            self._pending = spec
+            self._emit("task_waiting", {"kind": spec.kind,
+                                        "reason": "zeroing the pressure transducers",
+                                        "zeroing": self.zeroing.state.value})
+            self._publish()
+            return
         assert self.state is not None or self._last_reading is None
         x_hat = self.state.x_hat if self.state is not None else self.params.origin
         task.start(self._t_next or 0.0, x_hat)
@@ -361,7 +407,14 @@ class Runtime:
         self._emit("task_started", {"kind": spec.kind, "options": json_safe(spec.options)})
         self._publish()
 
+    def _cancel_pending(self, why: str) -> None:
+        if self._pending is not None:
+            self._emit("task_stopped", {"kind": self._pending.kind, "why": why,
+                                        "started": False})
+            self._pending = None
+
     def _stop_task(self, why: str = "stopped") -> None:
+        self._cancel_pending(why)
         if self.task is not None:
             self._emit("task_stopped", {"kind": self.task.kind, "why": why})
         self.task = None
@@ -376,6 +429,7 @@ class Runtime:
             if cmd == "estop":
                 self.rig.safe_state()
                 self.task = None
+                self._cancel_pending("estop")
                 if self.mode is not Mode.ESTOPPED:
                     self.mode = Mode.ESTOPPED
                     self._emit("estop", {"reason": arg})
@@ -386,7 +440,11 @@ class Runtime:
                     self.last_trip = None
                     self.supervisor.reset()
                     self._emit("reset", {})
+                    if self.zeroing.state is ZeroState.FAILED:
+                        self.zeroing.restart()  # try again, from the vented state
                     self._publish()
+            elif cmd == "rezero":
+                self._rezero()
             elif cmd == "start":
                 self._start_task(arg)
             elif cmd == "stop":
@@ -402,6 +460,16 @@ class Runtime:
                 self._emit("learned_imported", {})
             elif cmd == "patient":
                 self._apply_patient(*arg)
+
+    def _rezero(self) -> None:
+        if not self._zero_on:
+            self._emit("refused", {"command": "rezero", "reason": "zeroing is off"})
+        elif self.mode is Mode.ACTIVE or self._pending is not None:
+            self._emit("refused", {"command": "rezero", "reason": "a task is running"})
+        else:
+            self.zeroing.restart()
+            self._emit("zeroing", {"state": self.zeroing.state.value})
+            self._publish()
 
     def _apply_patient(self, params: ctl.ControllerParams, patient: dict[str, Any]) -> None:
         if self.mode is Mode.ACTIVE:  # never swap the model under a running task
@@ -425,6 +493,11 @@ class Runtime:
 
     def reset(self) -> None:
         self._mailbox.append(("reset", None))
+
+    def rezero(self) -> None:
+        """Zero the chamber transducers again (vent, steady, average); refused while a
+        task runs. Tasks asked for meanwhile wait for it."""
+        self._mailbox.append(("rezero", None))
 
     def set_params(self, changes: dict[str, Any]) -> None:
         ctl.update_params(self.params, changes)  # validate now so the caller hears of errors
@@ -500,6 +573,9 @@ class Runtime:
             supervisor="ok" if self.last_trip is None else self.last_trip.message,
             loop=self.loop_stats(),
             game=self.task.game() if self.task is not None else None,
+            zeroing=self.zeroing.state.value,
+            p_offset_pa=self.zeroing.offset_pa.copy(),
+            task_pending=self._pending.kind if self._pending is not None else None,
         )
         self._snapshot = snap
 

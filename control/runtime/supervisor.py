@@ -41,6 +41,7 @@ class Rule(enum.IntEnum):
     RIG_LOST = 15
     CONTROLLER_NAN = 16
     RIG_FAULT = 17
+    PRESSURE_ZERO = 18  #: transducer zeroing failed (control.runtime.zeroing)
 
 
 @dataclass(frozen=True)

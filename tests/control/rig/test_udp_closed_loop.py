@@ -164,6 +164,8 @@ def run_in_process(seed: int = 0) -> dict[str, float]:
     runtime, _bench = build_sim_runtime(seed=seed, clock=clock, kind="cylinder")
     try:
         runtime.run_for(0.2)
+        while not runtime.zeroing.done:  # the transducers are zeroed first
+            runtime.tick()
         t0 = clock.now()
         runtime.start_task(SPEC)
         runtime.run_for(RUN_S)
@@ -181,7 +183,10 @@ def run_over_udp(port: int) -> tuple[dict[str, float], UdpRig, object]:
     relax_timing(runtime)
     try:
         runtime.start()
-        assert runtime.wait_for(lambda: runtime.loop_stats().ticks > 100, 10.0)
+        # the transducers are zeroed over the wire, as on a real rig, before the task
+        assert runtime.wait_for(lambda: runtime.loop_stats().ticks > 100
+                                and runtime.zeroing.done, 10.0)
+        assert runtime.zeroing.state.value == "done"
         t0 = clock.now()
         runtime.start_task(SPEC)
         # Bounded: the task has no end of its own; stop at RUN_S of the loop's time.

@@ -17,7 +17,8 @@ def make_runtime(rig=None):
     rig.pot_v = geo.POT_V0 + geo.POT_V_PER_RAD * np.asarray(geo.Q_WORK, float)
     rig.accel_v = np.array([1.5, 1.5, 1.5 + 9.80665 / geo.ACCEL_ALPHA_M_S2_PER_V, 1.5])
     params = ctl.ControllerParams.build("arm")
-    return Runtime(rig, params, SimClock(), snapshot_every=1), rig
+    # zeroing off: these are tests of the lifecycle; test_zeroing.py has its own
+    return Runtime(rig, params, SimClock(), snapshot_every=1, zeroing=None), rig
 
 
 def test_inactive_runtime_reads_and_sends_only_the_safe_state():

@@ -4,6 +4,8 @@ Everything runs on :class:`control.clock.SimClock`: the plant, the controller an
 supervisor advance tick by tick in this thread (the reader test adds one thread that
 only reads). Each test prints the figures it measures; ``pytest -s`` shows them and
 ``docs/runtime.md`` quotes them.
+Zeroing of the pressure transducers is off here (``zeroing=None``): these runs start a
+task at once from the start pose, as before; ``test_zeroing.py`` tests the zeroing.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def _zero_force_run(prior: str) -> dict[str, float]:
         seed=11,
         rig_overrides={"patient": {"effort": "oscillate", "oscillate_amplitude_m": OSC_A_M,
                                    "oscillate_hz": OSC_HZ}},
-        controller={"prior": prior},
+        controller={"prior": prior}, zeroing=None,
     )
     rt.run_for(0.2)
     rt.start_task(TaskSpec("zero_force"))
@@ -148,7 +150,7 @@ def _windowed(v: np.ndarray, n: int) -> np.ndarray:
 
 
 def test_estop_zeroes_the_valves_next_tick_and_vents_the_chambers():
-    rt, rig = build_sim_runtime(seed=12)
+    rt, rig = build_sim_runtime(seed=12, zeroing=None)
     rt.run_for(0.2)
     rt.start_task(TaskSpec("assist", {"trajectory": "sine", "amplitude_m": 0.03,
                                       "frequency_hz": 0.5, "fade_in_s": 1.0,
@@ -208,10 +210,10 @@ def _fault_runtime(seed: int, clock: SimClock | None = None,
     frig = FaultRig(sim)
     patient = {**sim.patient_geometry(), "arm_weight_n": sim.config.patient.arm_weight_n}
     rt = build_runtime(frig, clock, None, patient,
-                       on_target=sim.patient.set_intent_target_callback())
+                       on_target=sim.patient.set_intent_target_callback(), zeroing=None)
     if limits is not None:  # the same runtime, with the caller's limits
         rt = Runtime(frig, rt.params, clock, on_target=rt.on_target,
-                     limits=limits(sim, rt.params))
+                     limits=limits(sim, rt.params), zeroing=None)
     return rt, frig, sim
 
 
@@ -388,7 +390,7 @@ GRAVITY_PATIENT = {"patient": {"effort": "reach", "impairment": "gravity", "stre
 
 def _game_error(data: dict | None, seed: int, duration_s: float = 10.0) -> float:
     """RMS of |x_hat - x_des| (m) over the first 5 s of a fresh reaching game."""
-    rt, _ = build_sim_runtime(seed=seed, rig_overrides=GRAVITY_PATIENT)
+    rt, _ = build_sim_runtime(seed=seed, rig_overrides=GRAVITY_PATIENT, zeroing=None)
     rt.run_for(0.2)
     if data is not None:
         rt.import_learned(data)
@@ -406,7 +408,7 @@ def _game_error(data: dict | None, seed: int, duration_s: float = 10.0) -> float
 
 
 def test_learned_state_warm_start_tracks_better_than_a_cold_start():
-    rt, _ = build_sim_runtime(seed=31, rig_overrides=GRAVITY_PATIENT)
+    rt, _ = build_sim_runtime(seed=31, rig_overrides=GRAVITY_PATIENT, zeroing=None)
     rt.run_for(0.2)
     a_prior = rt.state.a_hat.copy()
     rt.start_task(TaskSpec("reach_game"))
@@ -449,7 +451,7 @@ def test_telemetry_read_between_a_row_and_its_commit_is_not_torn():
     ``telemetry_since`` runs after the row is written and before it is published. The
     reader must get the committed rows only, oldest first.
     """
-    rt, _ = build_sim_runtime(seed=41, telemetry_capacity=200)
+    rt, _ = build_sim_runtime(seed=41, telemetry_capacity=200, zeroing=None)
     rt.run_for(0.3)  # wrap the 200-row ring
     ring = rt.ring
     real_commit = ring.commit
@@ -476,7 +478,7 @@ def test_telemetry_read_between_a_row_and_its_commit_is_not_torn():
 
 
 def test_reader_thread_never_sees_a_torn_row_and_the_loop_completes():
-    rt, _ = build_sim_runtime(seed=42, telemetry_capacity=500)
+    rt, _ = build_sim_runtime(seed=42, telemetry_capacity=500, zeroing=None)
     rt.run_for(0.1)
     rt.start_task(TaskSpec("hold"))
     stop = threading.Event()

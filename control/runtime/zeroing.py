@@ -1,0 +1,264 @@
+"""Zeroing the chamber pressure transducers against atmosphere while the rig is vented.
+
+The force the controller computes from its chamber pressures (eq. 12) is what the force
+law (eqs. 14-19) drives to the desired force, and the leakage adaptation (eq. 18) drives
+the *measured* force error to zero: a fixed transducer offset ``e`` therefore goes
+straight into the true rod force as ``a_A e_A - a_B e_B``. A real rig zeroes its
+transducers in a known state; the only one the runtime can be sure of is the safe state
+(every valve at 0 V, every chamber open to the exhaust), in which each chamber reads
+atmosphere plus its offset.
+
+The procedure (one :class:`PressureZeroing` per runtime, fed one reading per tick):
+
+1. **venting**: the valves hold the safe state for at least ``vent_s`` (from the rig
+   coming up, a reset or a re-zero request);
+2. **averaging**: the chamber readings are averaged over ``window_s``, in two halves; the
+   window counts as steady when, on every channel, the two halves' means differ by less
+   than ``steady_pa`` plus four standard errors of that difference (the noise taken
+   from the spread within each half); a chamber still
+   venting, or a moving arm changing its volumes, fails this and the window starts
+   again);
+3. the per-channel offset is the window's mean less the controller's atmospheric
+   pressure ``p_atm`` (what eq. 12 takes a vented chamber to be); an offset beyond
+   ``max_offset_pa`` is not applied: it is reported as a supervisor trip naming the
+   channel. With no steady window within ``timeout_s`` the zeroing trips too.
+
+Once done, :meth:`PressureZeroing.correct` subtracts the offsets from every chamber
+reading before the supervisor and the controller see it. The supply transducer is not
+zeroed: nothing vents it.
+
+What zeroing cannot remove: with supply pressure on, each valve's supply-side leakage
+holds a vented chamber a little above atmosphere (a few kPa on the simulated rig, see
+``docs/simulated-rig.md``); that excess is read as part of the offset, so after zeroing a
+chamber reads that much *below* its true pressure. Zeroing with the supply shut off
+removes it; the runtime cannot shut the supply and does not try to guess it.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from control.rig.base import Reading
+from control.runtime.supervisor import Rule, Trip
+
+__all__ = ["PressureZeroing", "ZeroState", "ZeroingSettings", "controller_p_atm"]
+
+#: Index of the atmospheric pressure in the controller's packed gains
+#: (``control.controller._pack_gains``: ``v[35] = P_ATM_PA``).
+_K_P_ATM = 35
+
+
+def controller_p_atm(params) -> float:
+    """The atmospheric pressure the controller's chamber-force law (eq. 12) assumes, Pa."""
+    return float(params.k_vec[_K_P_ATM])
+
+
+class ZeroState(enum.Enum):
+    """Where the zeroing is."""
+
+    OFF = "off"  #: disabled: readings pass unchanged
+    VENTING = "venting"  #: waiting for the chambers to have vented for ``vent_s``
+    AVERAGING = "averaging"  #: averaging a window of vented readings
+    DONE = "done"  #: offsets found and applied to every reading
+    FAILED = "failed"  #: an implausible offset or no steady window: a trip was raised
+
+
+@dataclass(frozen=True)
+class ZeroingSettings:
+    """Timing and bounds of the zeroing.
+
+    Attributes
+    ----------
+    vent_s
+        Time in the safe state before averaging starts, s. From supply pressure a chamber
+        of the arm or the bench vents through a fully open valve to within about 2 kPa of
+        its final value in 0.3-0.5 s (measured on the simulated rig); 0.5 s lets most
+        of that go, and the steadiness test catches a chamber still venting.
+    window_s
+        Averaging window, s. 0.2 s (200 samples at 1 kHz) brings 0.7 kPa rms transducer
+        noise down to a 50 Pa standard error, well under the offsets it removes.
+    steady_pa
+        Allowed difference between the means of the window's two halves beyond four of
+        its standard errors, Pa.
+    max_offset_pa
+        Largest offset accepted, Pa. Transducers of 0.25-1 % FS on a 700 kPa range are
+        accurate to 1.75-7 kPa (``physics.md``); valve leakage can hold a vented chamber
+        a few kPa above atmosphere. 20 kPa is about three times the worst stated
+        accuracy: beyond it the transducer, its scaling or its channel is wrong, or the
+        chamber is not venting, and no offset should hide that.
+    timeout_s
+        Trip when no steady window was found this long after zeroing began, s.
+    """
+
+    vent_s: float = 0.5
+    window_s: float = 0.2
+    steady_pa: float = 300.0
+    max_offset_pa: float = 20e3
+    timeout_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("vent_s", "window_s", "steady_pa", "max_offset_pa", "timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"zeroing {name} must be a finite number >= 0, got {v!r}")
+        if self.window_s <= 0 or self.max_offset_pa <= 0:
+            raise ValueError("zeroing window_s and max_offset_pa must be positive")
+
+
+def _channel_name(i: int) -> str:
+    """Chamber ``2k`` is cylinder ``k``'s cap side (A), ``2k + 1`` its rod side (B)."""
+    return f"chamber {i} (cylinder {i // 2}, side {'AB'[i % 2]})"
+
+
+class PressureZeroing:
+    """Per-channel chamber transducer offsets found while the rig is vented.
+
+    Parameters
+    ----------
+    n_chambers
+        Number of chamber transducers.
+    p_atm_pa
+        The pressure a vented chamber should read, Pa absolute (the controller's).
+    period_s
+        Loop period, s (one reading per tick).
+    settings
+        Timing and bounds; ``None`` disables zeroing (offsets stay zero).
+    """
+
+    def __init__(self, n_chambers: int, p_atm_pa: float, period_s: float,
+                 settings: ZeroingSettings | None = None) -> None:
+        self.n = int(n_chambers)
+        self.p_atm_pa = float(p_atm_pa)
+        self.settings = settings
+        self.offset_pa = np.zeros(self.n)  #: applied offsets (zero until DONE)
+        self._n_vent = round(settings.vent_s / period_s) if settings else 0
+        self._n_half = max(1, round(settings.window_s / period_s / 2)) if settings else 1
+        self._n_timeout = round(settings.timeout_s / period_s) if settings else 0
+        self._p0 = np.zeros(self.n)
+        self._sum = np.zeros((2, self.n))
+        self._sumsq = np.zeros(self.n)
+        self._d = np.zeros(self.n)
+        self._last_excess = np.zeros(self.n)  # by how much the last window was not steady
+        self.windows_rejected = 0  #: windows that were not steady since the last start
+        self.noise_pa = np.zeros(self.n)  #: standard deviation seen in the accepted window
+        self.state = ZeroState.OFF
+        self.restart()
+
+    @property
+    def state(self) -> ZeroState:
+        """Where the zeroing is."""
+        return self._state
+
+    @state.setter
+    def state(self, value: ZeroState) -> None:
+        self._state = value
+        # plain attributes: the loop reads them every tick
+        #: The offsets are final (or zeroing is off): tasks may start.
+        self.done = value in (ZeroState.DONE, ZeroState.OFF)
+        #: Readings are still to be fed (venting or averaging).
+        self.in_progress = value in (ZeroState.VENTING, ZeroState.AVERAGING)
+
+    def restart(self) -> None:
+        """Begin again from the venting phase.
+
+        The offsets applied so far (zeros before the first success) stay applied until
+        new ones are found; :attr:`done` is False meanwhile, so no task starts.
+        """
+        if self.settings is None:
+            self.state = ZeroState.OFF
+            return
+        self.state = ZeroState.VENTING
+        self._ticks = 0  # ticks vented since the start
+        self._k = 0  # samples in the current window
+        self.windows_rejected = 0
+
+    def feed(self, p_chamber_pa: np.ndarray) -> Trip | None:
+        """One raw, healthy reading taken with the valves in the safe state.
+
+        Returns a :class:`Trip` (rule ``PRESSURE_ZERO``) when zeroing fails, else None;
+        check :attr:`done` afterwards.
+        """
+        if not self.in_progress:
+            return None
+        self._ticks += 1
+        if self.state is ZeroState.VENTING:
+            if self._ticks < self._n_vent:
+                return None
+            self.state = ZeroState.AVERAGING
+            self._k = 0
+        p = p_chamber_pa
+        if self._k == 0:
+            self._p0[:] = p
+            self._sum[:] = 0.0
+            self._sumsq[:] = 0.0
+        np.subtract(p, self._p0, out=self._d)  # deviations: no cancellation in the squares
+        self._sum[0 if self._k < self._n_half else 1] += self._d
+        self._sumsq += self._d * self._d
+        self._k += 1
+        if self._k < 2 * self._n_half:
+            if self._ticks > self._n_timeout:
+                return self._not_steady(None)
+            return None
+        return self._finish_window()
+
+    def _finish_window(self) -> Trip | None:
+        s = self.settings
+        nh = self._n_half
+        n = 2 * nh
+        m1 = self._sum[0] / nh
+        m2 = self._sum[1] / nh
+        mean_d = (m1 + m2) / 2.0
+        # the noise: variance within the halves (a step or ramp between them is not noise)
+        var = (self._sumsq - nh * (m1 * m1 + m2 * m2)) / max(n - 2, 1)
+        sd = np.sqrt(np.maximum(var, 0.0))
+        drift = np.abs(m2 - m1)
+        tol = s.steady_pa + 4.0 * sd * math.sqrt(2.0 / nh)
+        self._k = 0
+        if np.any(drift > tol):
+            self.windows_rejected += 1
+            self._last_excess[:] = drift - tol
+            if self._ticks > self._n_timeout:
+                return self._not_steady(drift - tol)
+            return None
+        offset = self._p0 + mean_d - self.p_atm_pa
+        worst = int(np.argmax(np.abs(offset)))
+        if abs(offset[worst]) > s.max_offset_pa:
+            self.state = ZeroState.FAILED
+            return Trip(Rule.PRESSURE_ZERO,
+                        f"pressure zeroing: {_channel_name(worst)} reads "
+                        f"{offset[worst] / 1e3:+.1f} kPa from atmosphere while vented "
+                        f"(limit {s.max_offset_pa / 1e3:g} kPa)",
+                        {"channel": worst, "offset_pa": offset.tolist(),
+                         "limit_pa": s.max_offset_pa})
+        self.offset_pa[:] = offset
+        self.noise_pa[:] = sd
+        self.state = ZeroState.DONE
+        return None
+
+    def _not_steady(self, excess: np.ndarray | None) -> Trip:
+        self.state = ZeroState.FAILED
+        s = self.settings
+        if excess is None:  # timed out inside a window: the last rejected one's excess
+            excess = self._last_excess
+        worst = int(np.argmax(excess))
+        return Trip(Rule.PRESSURE_ZERO,
+                    f"pressure zeroing: {_channel_name(worst)} not steady after "
+                    f"{s.timeout_s:g} s vented",
+                    {"channel": worst, "timeout_s": s.timeout_s,
+                     "windows_rejected": self.windows_rejected})
+
+    def correct(self, reading: Reading) -> Reading:
+        """``reading`` with the offsets taken off its chamber pressures (a new Reading;
+        the rig's own arrays are never changed: a rig may hand the same one back)."""
+        r = reading
+        return Reading(r.seq, r.t_s, r.pot_v, r.accel_v, r.p_chamber_pa - self.offset_pa,
+                       r.p_supply_pa, r.force_n, r.flow_slpm, r.fault)
+
+    def status(self) -> dict:
+        """Plain JSON for events: the state, the offsets and the window's noise, Pa."""
+        return {"state": self.state.value, "offset_pa": self.offset_pa.tolist(),
+                "noise_pa": self.noise_pa.tolist(), "windows_rejected": self.windows_rejected}

@@ -1,0 +1,230 @@
+"""Zeroing the chamber pressure transducers against atmosphere while the rig is vented."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from control import controller as ctl
+from control.clock import SimClock
+from control.compose import build_sim_runtime
+from control.params import geometry as geo
+from control.params.physical import P_ATM_PA
+from control.rig.base import MockRig, Reading
+from control.runtime.api import Mode, TaskSpec
+from control.runtime.loop import Runtime
+from control.runtime.supervisor import Rule
+from control.runtime.zeroing import ZeroingSettings, ZeroState, controller_p_atm
+
+#: Short timings for the mock rig (noise-free, so one short window is steady).
+FAST = ZeroingSettings(vent_s=0.05, window_s=0.04, timeout_s=0.5)
+
+
+@dataclass
+class OffsetRig(MockRig):
+    """The mock rig with fixed transducer offsets and an optional drift, Pa and Pa/s."""
+
+    offset_pa: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    drift_pa_s: np.ndarray = field(default_factory=lambda: np.zeros(8))
+
+    def read(self) -> Reading:
+        r = super().read()
+        p = r.p_chamber_pa + self.offset_pa + self.drift_pa_s * r.t_s
+        return Reading(r.seq, r.t_s, r.pot_v, r.accel_v, p, r.p_supply_pa)
+
+
+def mock_runtime(rig: MockRig | None = None, zeroing: ZeroingSettings | None = FAST):
+    rig = rig or OffsetRig()
+    rig.pot_v = geo.POT_V0 + geo.POT_V_PER_RAD * np.asarray(geo.Q_WORK, float)
+    rig.accel_v = np.array([1.5, 1.5, 1.5 + 9.80665 / geo.ACCEL_ALPHA_M_S2_PER_V, 1.5])
+    params = ctl.ControllerParams.build("arm")
+    # the mock's potentiometers never change: keep the stuck rule out of these runs
+    return Runtime(rig, params, SimClock(), snapshot_every=1, zeroing=zeroing,
+                   limit_overrides={"stuck_ticks": 10**6}), rig
+
+
+def kinds(rt: Runtime) -> list[str]:
+    return [e.kind for e in rt.events_since(0)]
+
+
+def test_the_zero_is_the_controllers_atmosphere():
+    params = ctl.ControllerParams.build("arm")
+    assert controller_p_atm(params) == P_ATM_PA
+
+
+def test_a_vented_mock_rig_zeroes_its_offsets_and_every_reading_is_corrected():
+    offsets = np.array([1500.0, -800.0, 0.0, 4000.0, -2500.0, 300.0, 7000.0, -6500.0])
+    rt, rig = mock_runtime(OffsetRig(offset_pa=offsets))
+    rt.run_for(0.02)
+    assert rt.snapshot().zeroing == "venting"
+    assert np.allclose(rt.snapshot().p_chamber_pa, P_ATM_PA + offsets)  # not yet corrected
+    rt.run_for(0.1)
+    snap = rt.snapshot()
+    assert snap.zeroing == "done" and rt.zeroing.state is ZeroState.DONE
+    assert np.allclose(snap.p_offset_pa, offsets, atol=1e-6)
+    assert np.allclose(snap.p_chamber_pa, P_ATM_PA, atol=1e-6)  # a vented chamber: p_atm
+    zeroed = [e for e in rt.events_since(0) if e.kind == "zeroed"]
+    assert len(zeroed) == 1 and np.allclose(zeroed[0].data["offset_pa"], offsets)
+    # the supply transducer is not zeroed
+    assert rt._last_reading.p_supply_pa == rig.read().p_supply_pa
+    # the controller and the telemetry see the corrected pressures with the valves driven
+    rt.start_task(TaskSpec("hold"))
+    rt.run_for(0.05)
+    assert rt.mode is Mode.ACTIVE
+    u = rig._u.copy()
+    rt.tick()
+    tel = rt.telemetry_since(-np.inf)
+    assert np.allclose(tel["p_chamber_pa"][-1], P_ATM_PA + u * 1e4, atol=1e-6)
+
+
+def test_a_task_started_before_zeroing_waits_for_it_then_starts():
+    rt, rig = mock_runtime(OffsetRig(offset_pa=np.full(8, 2000.0)))
+    rt.tick()
+    rt.start_task(TaskSpec("hold"))
+    rt.tick()
+    snap = rt.snapshot()
+    assert rt.mode is Mode.INACTIVE and snap.task is None and snap.task_pending == "hold"
+    assert np.allclose(rig._u, 0.0)  # still vented while it waits
+    waiting = [e for e in rt.events_since(0) if e.kind == "task_waiting"]
+    assert waiting and "zeroing" in waiting[0].data["reason"]
+    rt.run_for(0.15)
+    assert rt.mode is Mode.ACTIVE and rt.snapshot().task == "hold"
+    ks = kinds(rt)
+    assert ks.index("task_waiting") < ks.index("zeroed") < ks.index("task_started")
+    assert rt.snapshot().task_pending is None
+
+
+def test_stop_or_estop_cancels_a_waiting_task():
+    rt, _ = mock_runtime()
+    rt.tick()
+    rt.start_task(TaskSpec("hold"))
+    rt.tick()
+    rt.stop_task()
+    rt.run_for(0.2)
+    assert rt.mode is Mode.INACTIVE and "task_started" not in kinds(rt)
+    stopped = [e for e in rt.events_since(0) if e.kind == "task_stopped"]
+    assert stopped and stopped[0].data["started"] is False
+    rt2, _ = mock_runtime()
+    rt2.start_task(TaskSpec("hold"))
+    rt2.tick()
+    rt2.estop("test")
+    rt2.run_for(0.2)
+    assert rt2.mode is Mode.ESTOPPED and "task_started" not in kinds(rt2)
+
+
+def test_an_implausible_offset_trips_naming_the_channel_and_is_not_applied():
+    offsets = np.zeros(8)
+    offsets[3] = 30e3  # beyond the 20 kPa bound
+    rt, _ = mock_runtime(OffsetRig(offset_pa=offsets))
+    rt.start_task(TaskSpec("hold"))
+    rt.run_for(0.2)
+    assert rt.mode is Mode.FAULT and rt.last_trip.rule is Rule.PRESSURE_ZERO
+    assert "chamber 3" in rt.last_trip.message and "+30.0 kPa" in rt.last_trip.message
+    assert rt.snapshot().supervisor == rt.last_trip.message
+    assert rt.zeroing.state is ZeroState.FAILED
+    assert np.allclose(rt.snapshot().p_offset_pa, 0.0)  # nothing applied
+    assert "task_started" not in kinds(rt)  # the waiting task was cancelled by the fault
+    trip = [e for e in rt.events_since(0) if e.kind == "trip"][-1]
+    assert trip.data["rule"] == "pressure_zero" and trip.data["channel"] == 3
+    # a reset zeroes again; the transducer is still wrong, so it trips again
+    rt.reset()
+    rt.tick()
+    assert rt.mode is Mode.INACTIVE and rt.zeroing.in_progress
+    rt.run_for(0.2)
+    assert rt.mode is Mode.FAULT and rt.last_trip.rule is Rule.PRESSURE_ZERO
+
+
+def test_an_offset_inside_the_bound_is_applied():
+    offsets = np.zeros(8)
+    offsets[5] = -19e3
+    rt, _ = mock_runtime(OffsetRig(offset_pa=offsets))
+    rt.run_for(0.2)
+    assert rt.mode is Mode.INACTIVE and rt.zeroing.done
+    assert rt.snapshot().p_offset_pa[5] == pytest.approx(-19e3)
+
+
+def test_a_chamber_that_never_settles_trips_after_the_timeout():
+    drift = np.zeros(8)
+    drift[6] = 50e3  # still changing by 50 kPa/s: not vented
+    rt, _ = mock_runtime(OffsetRig(drift_pa_s=drift))
+    rt.run_for(0.45)
+    assert rt.mode is Mode.INACTIVE and rt.zeroing.windows_rejected > 0
+    rt.run_for(0.1)
+    assert rt.mode is Mode.FAULT and rt.last_trip.rule is Rule.PRESSURE_ZERO
+    assert "chamber 6" in rt.last_trip.message and "not steady" in rt.last_trip.message
+
+
+def test_rezero_when_inactive_and_refused_while_a_task_runs():
+    rig = OffsetRig(offset_pa=np.full(8, 1000.0))
+    rt, _ = mock_runtime(rig)
+    rt.run_for(0.15)
+    rt.start_task(TaskSpec("hold"))
+    rt.tick()
+    rt.rezero()
+    rt.tick()
+    assert rt.mode is Mode.ACTIVE
+    assert any(e.kind == "refused" and e.data["command"] == "rezero" for e in rt.events_since(0))
+    rt.stop_task()
+    rt.tick()
+    rig.offset_pa = np.full(8, -3000.0)  # the transducers drifted
+    rt.rezero()
+    rt.tick()
+    assert rt.snapshot().zeroing == "venting"
+    rt.run_for(0.2)
+    assert rt.zeroing.done and np.allclose(rt.zeroing.offset_pa, -3000.0)
+
+
+def test_zeroing_off_passes_readings_unchanged_and_starts_at_once():
+    rt, _ = mock_runtime(OffsetRig(offset_pa=np.full(8, 1000.0)), zeroing=None)
+    rt.tick()
+    assert np.allclose(rt._last_reading.p_chamber_pa, P_ATM_PA + 1000.0)
+    rt.start_task(TaskSpec("hold"))
+    rt.tick()
+    assert rt.mode is Mode.ACTIVE and rt.snapshot().zeroing == "off"
+
+
+def _zeroed_bench(overrides: dict) -> tuple[Runtime, object]:
+    rt, rig = build_sim_runtime(seed=3, kind="cylinder", rig_overrides=overrides)
+    rt.run_for(0.0)
+    for _ in range(3000):
+        if rt.zeroing.done:
+            break
+        rt.tick()
+    assert rt.zeroing.state is ZeroState.DONE and rt.mode is Mode.INACTIVE
+    return rt, rig
+
+
+def test_zeroing_removes_the_simulated_offsets_on_a_leak_free_bench():
+    # Without valve leakage a vented chamber sits at atmosphere: the zero is the offset.
+    # 700 Pa rms noise averaged over 200 samples: a 50 Pa standard error.
+    rt, rig = _zeroed_bench({"rig": {"leak_scale": 0.0}})
+    truth = rig._p_sensors.offset_pa[:2]
+    assert np.max(np.abs(truth)) > 300.0  # there is something to remove
+    assert np.allclose(rt.zeroing.offset_pa, truth, atol=200.0)
+    # corrected readings average to the true pressures
+    p_err = []
+    for _ in range(200):
+        rt.tick()
+        p_err.append(rt._last_reading.p_chamber_pa - rig.true_state()["pressures_pa"])
+    assert np.all(np.abs(np.mean(p_err, axis=0)) < 200.0)
+
+
+def test_with_leakage_the_vented_excess_is_read_as_offset():
+    # With the supply on, each valve's supply-side leakage holds a vented chamber above
+    # atmosphere: zeroing takes that excess for offset (documented, not removable here).
+    rt, rig = _zeroed_bench({})
+    excess = rig.true_state()["pressures_pa"] - P_ATM_PA
+    assert np.all(excess > 0.0) and np.max(excess) > 1000.0
+    assert np.allclose(rt.zeroing.offset_pa, rig._p_sensors.offset_pa[:2] + excess, atol=200.0)
+
+
+def test_the_arm_zeroes_too_and_a_hold_task_waits_for_it():
+    rt, rig = build_sim_runtime(seed=5)
+    rt.start_task(TaskSpec("zero_force"))
+    rt.run_for(0.3)
+    assert rt.mode is Mode.INACTIVE and rt.snapshot().task_pending == "zero_force"
+    rt.run_for(2.0)
+    assert rt.zeroing.done and rt.mode is Mode.ACTIVE
+    # what is left over is the vented excess that valve leakage holds (a few kPa, > 0)
+    residual = rt.zeroing.offset_pa - rig._p_sensors.offset_pa[:8]
+    assert np.all(residual > -500.0) and np.all(residual < 6000.0)
