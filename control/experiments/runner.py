@@ -3,9 +3,9 @@
 :func:`run_scenario` builds the rig and runtime with :func:`control.compose.build_sim_runtime`,
 lets the runtime zero its pressure transducers on the vented rig (the arm held at its
 start pose meanwhile, see :func:`_zero_transducers`), starts the scenario's task, ticks
-the loop itself so that the plant's truth (``rig.true_state()``) and the controller's state are recorded side by side at every
-tick, and computes the metrics of issue 5 from those arrays
-(:mod:`control.experiments.metrics`).
+the loop itself so that the plant's truth (``rig.true_state()``) and the controller's
+state are recorded side by side at every tick, and computes the metrics of issue 5 from
+those arrays (:mod:`control.experiments.metrics`).
 """
 
 from __future__ import annotations
