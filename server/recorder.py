@@ -40,7 +40,8 @@ ALARM_RULES: dict[str, tuple[str, str]] = {
     "estop": ("high", "emergency stop"),
 }
 #: Event kinds stored as safety events.
-SAFETY_KINDS = frozenset({"trip", "estop", "reset", "task_started", "task_stopped"})
+SAFETY_KINDS = frozenset({"trip", "estop", "reset", "task_started", "task_stopped",
+                          "zeroed"})
 #: Samples kept in memory for trial metrics, s (a reach longer than this is cut).
 BUFFER_S = 120.0
 

@@ -342,6 +342,10 @@ class RuntimeStatus(BaseModel):
     supervisor: str
     loop: dict[str, float | int]
     rig: str
+    #: Chamber transducer zeroing: "off", "venting", "averaging", "done" or "failed".
+    zeroing: str = "off"
+    #: A task that waits for the zeroing to finish (its kind), else None.
+    task_pending: str | None = None
 
 
 class Health(BaseModel):

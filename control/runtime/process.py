@@ -32,8 +32,8 @@ __all__ = ["ProcessRuntime"]
 #: How often the child pushes a snapshot, s.
 PUSH_PERIOD_S = 1.0 / 30.0
 #: Facade calls that are forwarded as they are.
-_FORWARDED = {"start_task", "stop_task", "estop", "reset", "set_params", "set_patient",
-              "import_learned", "export_learned"}
+_FORWARDED = {"start_task", "stop_task", "estop", "reset", "rezero", "set_params",
+              "set_patient", "import_learned", "export_learned"}
 
 
 class ProcessRuntime:

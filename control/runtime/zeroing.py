@@ -15,9 +15,9 @@ The procedure (one :class:`PressureZeroing` per runtime, fed one reading per tic
 2. **averaging**: the chamber readings are averaged over ``window_s``, in two halves; the
    window counts as steady when, on every channel, the two halves' means differ by less
    than ``steady_pa`` plus four standard errors of that difference (the noise taken
-   from the spread within each half); a chamber still
-   venting, or a moving arm changing its volumes, fails this and the window starts
-   again);
+   from successive differences, so that slow changes do not count as noise); a chamber
+   still venting, or a moving arm changing its volumes, fails this and the window
+   starts again);
 3. the per-channel offset is the window's mean less the controller's atmospheric
    pressure ``p_atm`` (what eq. 12 takes a vented chamber to be); an offset beyond
    ``max_offset_pa`` is not applied: it is reported as a supervisor trip naming the
@@ -140,7 +140,8 @@ class PressureZeroing:
         self._n_timeout = round(settings.timeout_s / period_s) if settings else 0
         self._p0 = np.zeros(self.n)
         self._sum = np.zeros((2, self.n))
-        self._sumsq = np.zeros(self.n)
+        self._sumdd = np.zeros(self.n)  # squared differences of successive samples
+        self._prev = np.zeros(self.n)
         self._d = np.zeros(self.n)
         self._last_excess = np.zeros(self.n)  # by how much the last window was not steady
         self.windows_rejected = 0  #: windows that were not steady since the last start
@@ -193,11 +194,14 @@ class PressureZeroing:
         p = p_chamber_pa
         if self._k == 0:
             self._p0[:] = p
+            self._prev[:] = p
             self._sum[:] = 0.0
-            self._sumsq[:] = 0.0
-        np.subtract(p, self._p0, out=self._d)  # deviations: no cancellation in the squares
+            self._sumdd[:] = 0.0
+        np.subtract(p, self._p0, out=self._d)
         self._sum[0 if self._k < self._n_half else 1] += self._d
-        self._sumsq += self._d * self._d
+        np.subtract(p, self._prev, out=self._d)
+        self._sumdd += self._d * self._d
+        self._prev[:] = p
         self._k += 1
         if self._k < 2 * self._n_half:
             if self._ticks > self._n_timeout:
@@ -212,9 +216,10 @@ class PressureZeroing:
         m1 = self._sum[0] / nh
         m2 = self._sum[1] / nh
         mean_d = (m1 + m2) / 2.0
-        # the noise: variance within the halves (a step or ramp between them is not noise)
-        var = (self._sumsq - nh * (m1 * m1 + m2 * m2)) / max(n - 2, 1)
-        sd = np.sqrt(np.maximum(var, 0.0))
+        # The transducer noise from successive differences, E[(p_k - p_k-1)^2] = 2 sd^2 for
+        # white noise: a drift, a step or a slow oscillation (an arm moving) hardly enters
+        # it, so it cannot widen the tolerance that is meant to catch them.
+        sd = np.sqrt(self._sumdd / (2.0 * max(n - 1, 1)))
         drift = np.abs(m2 - m1)
         tol = s.steady_pa + 4.0 * sd * math.sqrt(2.0 / nh)
         self._k = 0

@@ -123,6 +123,10 @@ class FakeRuntime:
             self.mode = Mode.INACTIVE
             self._emit("reset")
 
+    def rezero(self) -> None:
+        self.calls.append("rezero")
+        self._emit("zeroing", state="venting")
+
     def set_params(self, changes: dict[str, Any]) -> None:
         self.params.update(changes)
 

@@ -42,7 +42,7 @@ def _actions(w: World) -> list[str]:
 def test_without_runtime_live_routes_answer_503(world: World) -> None:
     h = world.h("a")
     assert world.client.get(f"{API}/runtime", headers=h).status_code == 503
-    for path in ("stop", "estop", "reset"):
+    for path in ("stop", "estop", "reset", "rezero"):
         assert world.client.post(f"{API}/runtime/{path}", headers=h).status_code == 503
     assert world.client.get(f"{API}/health").json()["runtime"] == "none"
     url = f"{API}/runtime/ws?token={world.tokens['a']}"
@@ -154,6 +154,9 @@ def test_estop_reset_and_refused_start(live: World) -> None:
     assert len(_actions(live)) == n
     assert live.client.post(f"{API}/runtime/reset", headers=h).json()["mode"] == "inactive"
     assert _actions(live)[-1] == "runtime_reset"
+    r = live.client.post(f"{API}/runtime/rezero", headers=h)
+    assert r.status_code == 200 and "zeroing" in r.json() and rt.calls[-1] == "rezero"
+    assert _actions(live)[-1] == "runtime_rezero"
     assert "runtime_estop" in _actions(live)
     # change the task live
     assert (
@@ -205,6 +208,9 @@ def test_websocket_stream(live: World) -> None:
         "loop",
         "game",
         "alarms_active",
+        "zeroing",
+        "task_pending",
+        "p_offset_kpa",
     }
     assert m["mode"] == "inactive" and m["t_s"] == pytest.approx(rt.t_s)
     assert len(m["x_hat"]) == 4 and len(m["p_chamber_kpa"]) == 8 and len(m["u_spool_v"]) == 8

@@ -77,6 +77,10 @@ def snapshot_message(snap: Snapshot, session_id: int | None, alarms_active: int)
         "supervisor": snap.supervisor,
         "loop": dataclasses.asdict(snap.loop),
         "game": snap.game,
+        "zeroing": snap.zeroing,
+        "task_pending": snap.task_pending,
+        "p_offset_kpa": None if snap.p_offset_pa is None
+        else [float(p) / 1000.0 for p in snap.p_offset_pa],
         "alarms_active": alarms_active,
     }
 
@@ -109,6 +113,8 @@ def runtime_status(runtime: RuntimeFacade, live: Any, settings: Any) -> dict[str
         "supervisor": snap.supervisor,
         "loop": dataclasses.asdict(snap.loop),
         "rig": settings.rig,
+        "zeroing": snap.zeroing,
+        "task_pending": snap.task_pending,
     }
 
 
@@ -275,6 +281,21 @@ def reset(
     except Exception as exc:
         raise _refused(exc) from exc
     audit.record(db, user_id=user.id, action="runtime_reset")
+    db.commit()
+    return runtime_status(runtime, live, settings)
+
+
+@router.post("/rezero", response_model=RuntimeStatus, responses=_503)
+def rezero(
+    user: CurrentUser, db: DbDep, runtime: RuntimeDep, live: LiveDep, settings: SettingsDep
+) -> dict[str, Any]:
+    """Zero the chamber pressure transducers again (vented; refused while a task runs:
+    the refusal arrives as an event)."""
+    try:
+        runtime.rezero()
+    except Exception as exc:
+        raise _refused(exc) from exc
+    audit.record(db, user_id=user.id, action="runtime_rezero")
     db.commit()
     return runtime_status(runtime, live, settings)
 

@@ -56,7 +56,19 @@ def test_leakage_adaptation_removes_the_bias_the_controller_sees():
     assert off["leak_estimates_kg_s"] == [0.0, 0.0]
 
 
-@pytest.mark.xfail(reason="the true rod force keeps a 2.6 N bias (pressure-sensor offsets "
-                   "the leakage law cannot see)", strict=True)
+@pytest.mark.xfail(reason="0.9 N left on the true rod force: valve leakage holds the vented "
+                   "chambers 1.4-1.7 kPa above atmosphere, and zeroing reads that as "
+                   "transducer offset", strict=True)
 def test_leakage_adaptation_true_force_error_at_most_half_a_newton():
     assert _hold(True)["mean_force_error_n"] <= 0.5
+
+
+def test_without_leakage_adaptation_a_true_force_bias_remains():
+    # the report's reading of "a bias remains": > 0.5 N and more than twice the adapted
+    # error, on the true rod force (holds once the transducers are zeroed)
+    on, off = _hold(True), _hold(False)
+    assert off["mean_force_error_n"] > 0.5
+    assert off["mean_force_error_n"] > 2 * on["mean_force_error_n"]
+    # the runtime zeroed the transducers first; what is left is the vented excess (> 0)
+    assert on["zeroing"] == "done"
+    assert all(0.0 < r < 5e3 for r in on["p_offset_residual_pa"])

@@ -259,6 +259,10 @@ function onMessage(m) {
   liveCells.rate.textContent = String(Math.round(rateWindow.length / 2));
   setMode(m.mode);
   document.getElementById("supervisor").textContent = m.supervisor ?? "–";
+  document.getElementById("zeroing").textContent = m.zeroing ?? "–";
+  if (m.task_pending) {
+    say(runMsg, "Zeroing the pressure sensors (valves vented); the task starts when it is done.", "info");
+  }
   if (m.session_id !== undefined && m.session_id !== null && sessionId && String(m.session_id) !== String(sessionId) && m.mode === "active") {
     say(runMsg, `Another session (${m.session_id}) is running on the robot.`, "info");
   }
