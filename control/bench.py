@@ -119,7 +119,7 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
     (telemetry, snapshots, supervisor) is measured separately as ``runtime_factor``.
     """
     from control import controller as ctl
-    from control.compose import build_sim_runtime
+    from control.compose import build_sim_runtime, zero_transducers
     from control.rig.base import Command
     from control.runtime.api import TaskSpec
     from control.runtime.tasks import Reference, RefMode
@@ -150,7 +150,8 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
     run(n)
     wall = time.perf_counter() - t0
     # the same with the whole runtime around it
-    runtime2, _ = build_sim_runtime(seed=1)
+    runtime2, rig2 = build_sim_runtime(seed=1)
+    zero_transducers(runtime2, rig2)
     runtime2.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
     runtime2.run_for(0.5)
     t1 = time.perf_counter()

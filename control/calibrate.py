@@ -20,10 +20,18 @@ from control.runtime.api import Mode, TaskSpec
 __all__ = ["add_arguments", "calibrate_device", "main"]
 
 
-def calibrate_device(runtime, seconds: float = 60.0, progress: bool = True) -> dict:
-    """Run the reaching game on ``runtime`` for ``seconds`` and return the learned state."""
+def calibrate_device(runtime, seconds: float = 60.0, progress: bool = True,
+                     rig=None) -> dict:
+    """Run the reaching game on ``runtime`` for ``seconds`` and return the learned state.
+
+    The pressure transducers are zeroed first (``control.compose.zero_transducers``;
+    ``rig``, when the simulated arm, is held at its start pose meanwhile).
+    """
     from tqdm import tqdm
 
+    from control.compose import zero_transducers
+
+    zero_transducers(runtime, rig)
     runtime.start_task(TaskSpec("reach_game", {"peak_speed_m_s": 0.15, "rest_s": 0.3}))
     steps = max(1, int(seconds))
     for _ in tqdm(range(steps), desc="calibrating", unit="s", disable=not progress):
@@ -62,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
         controller={"prior": "none"},
     )
     try:
-        learned = calibrate_device(runtime, args.seconds)
+        learned = calibrate_device(runtime, args.seconds, rig=_rig)
     except RuntimeError as exc:
         print(f"pneuwrex calibrate: {exc}", file=sys.stderr)
         return 1

@@ -10,11 +10,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from control import controller as ctl
 from control.clock import Clock, SimClock
 from control.runtime.loop import Runtime
 
-__all__ = ["build_runtime", "build_sim_rig", "build_sim_runtime"]
+__all__ = ["build_runtime", "build_sim_rig", "build_sim_runtime", "zero_transducers"]
 
 
 def build_sim_rig(
@@ -65,3 +67,45 @@ def build_sim_runtime(
         on_target = rig.patient.set_intent_target_callback()
     runtime = build_runtime(rig, clock, controller, patient, rate_hz, on_target, **runtime_kw)
     return runtime, rig
+
+
+def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
+    """Tick the vented rig in this thread until the runtime has zeroed its transducers.
+
+    The runtime zeroes them by itself when the rig comes up (and a task asked for
+    meanwhile waits, :mod:`control.runtime.zeroing`); the scenario runner, calibration and
+    benchmarks call this before they start a task so that the task starts from the same
+    state as it did without zeroing. Returns the zeroing's state, duration and offsets
+    (with the simulated rig's true offsets beside them when ``rig`` is simulated).
+
+    A vented arm falls: with a simulated arm given as ``rig``, the hand is held at its
+    start pose meanwhile by its own static support wrench (a therapist holding the arm;
+    the simulated patient's ``static_support_wrench``), released when zeroing is done.
+    """
+    z = runtime.zeroing
+    t0 = runtime.clock.now()
+    if z.settings is None:
+        return {"zeroing": z.state.value}
+    hold = rig is not None and rig.info.kind == "arm" and hasattr(rig, "patient")
+    if hold:
+        x0 = rig.true_state()["x"]
+        rig.push(rig.patient.static_support_wrench(x0), 3600.0)
+    limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
+    for _ in range(limit):
+        if z.done or runtime.mode.value == "fault":
+            break
+        runtime.tick()
+    if hold:
+        rig.push(np.zeros(4), 0.0)
+    n = runtime.rig.info.n_chambers
+    out: dict[str, Any] = {
+        "zeroing": z.state.value,
+        "zeroing_s": float(runtime.clock.now() - t0),
+        "p_offset_pa": [float(v) for v in z.offset_pa],
+    }
+    sensors = getattr(rig, "_p_sensors", None)
+    if sensors is not None:  # the simulated rig's truth
+        out["p_offset_true_pa"] = [float(v) for v in sensors.offset_pa[:n]]
+        out["p_offset_residual_pa"] = [float(a - b) for a, b in
+                                       zip(z.offset_pa, sensors.offset_pa[:n], strict=True)]
+    return out

@@ -2,10 +2,10 @@
 
 :func:`run_scenario` builds the rig and runtime with :func:`control.compose.build_sim_runtime`,
 lets the runtime zero its pressure transducers on the vented rig (the arm held at its
-start pose meanwhile, see :func:`_zero_transducers`), starts the scenario's task, ticks
-the loop itself so that the plant's truth (``rig.true_state()``) and the controller's
-state are recorded side by side at every tick, and computes the metrics of issue 5 from
-those arrays (:mod:`control.experiments.metrics`).
+start pose meanwhile, see :func:`control.compose.zero_transducers`), starts the
+scenario's task, ticks the loop itself so that the plant's truth (``rig.true_state()``)
+and the controller's state are recorded side by side at every tick, and computes the
+metrics of issue 5 from those arrays (:mod:`control.experiments.metrics`).
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     -------
     RunResult
     """
-    from control.compose import build_sim_runtime
+    from control.compose import build_sim_runtime, zero_transducers
     from control.runtime.api import TaskSpec
 
     rate = float(s.run["rate_hz"])
@@ -174,7 +174,7 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     runtime.run_for(0.0)  # configure and activate the rig
     if kind == "oscillate":
         rig.patient.set_oscillation(s.task["amplitude_m"], s.task["frequency_hz"])
-    zero = _zero_transducers(runtime, rig, arm)
+    zero = zero_transducers(runtime, rig)
     # the telemetry of the zeroing ticks is not the run's
     pre = runtime.telemetry_since(-math.inf)["t_s"]
     t_pre = float(pre[-1]) if pre.shape[0] else -math.inf
@@ -231,46 +231,6 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
         metrics.update(_push_metrics(series, push_dir, s.task["push_n"], PUSH_SETTLE_S))
     runtime.close()
     return RunResult(s, metrics, series, events, wall, t_task)
-
-
-def _zero_transducers(runtime, rig, arm: bool) -> dict[str, Any]:
-    """Tick the vented rig until the runtime has zeroed its chamber transducers.
-
-    The runtime zeroes them by itself when the rig comes up (and a task asked for
-    meanwhile waits, :mod:`control.runtime.zeroing`); the runner waits for it before it
-    starts the scenario's task so that every scenario's task time starts at the same
-    state as before. A vented arm falls: while the transducers are zeroed the hand is
-    held at its start pose by its own static support wrench (a therapist holding the
-    arm; the simulated patient's ``static_support_wrench``), released when zeroing is
-    done. The rigs' true offsets are sim-only truth, reported beside the estimate.
-    """
-    z = runtime.zeroing
-    t0 = runtime.clock.now()
-    if z.settings is None:
-        return {"zeroing": z.state.value}
-    hold = arm and hasattr(rig, "patient")
-    if hold:
-        x0 = rig.true_state()["x"]
-        rig.push(rig.patient.static_support_wrench(x0), 3600.0)
-    limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
-    for _ in range(limit):
-        if z.done or runtime.mode.value == "fault":
-            break
-        runtime.tick()
-    if hold:
-        rig.push(np.zeros(4), 0.0)
-    n = rig.info.n_chambers
-    out: dict[str, Any] = {
-        "zeroing": z.state.value,
-        "zeroing_s": float(runtime.clock.now() - t0),
-        "p_offset_pa": [float(v) for v in z.offset_pa],
-    }
-    sensors = getattr(rig, "_p_sensors", None)
-    if sensors is not None:  # the simulated rig's truth
-        out["p_offset_true_pa"] = [float(v) for v in sensors.offset_pa[:n]]
-        out["p_offset_residual_pa"] = [float(a - b) for a, b in
-                                       zip(z.offset_pa, sensors.offset_pa[:n], strict=True)]
-    return out
 
 
 # --------------------------------------------------------------------- metric groups

@@ -66,10 +66,11 @@ def bare_loop(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
 
 def runtime_loop(seconds: float, rate_hz: float = 1000.0) -> dict[str, float]:
     """The real runtime thread on the wall clock, simulated rig, sine tracking."""
-    from control.compose import build_sim_runtime
+    from control.compose import build_sim_runtime, zero_transducers
     from control.runtime.api import TaskSpec
 
-    runtime, _rig = build_sim_runtime(seed=3, clock=WallClock(), rate_hz=rate_hz)
+    runtime, rig = build_sim_runtime(seed=3, clock=WallClock(), rate_hz=rate_hz)
+    zero_transducers(runtime, rig)  # about 0.7 s of wall clock
     runtime.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
     runtime.warm_up()
     lates = _time_ticks(runtime)
