@@ -1,10 +1,11 @@
 """Run one scenario through the runtime on the simulated clock and measure it.
 
 :func:`run_scenario` builds the rig and runtime with :func:`control.compose.build_sim_runtime`,
-starts the scenario's task, ticks the loop itself so that the plant's truth
-(``rig.true_state()``) and the controller's state are recorded side by side at every
-tick, and computes the metrics of issue 5 from those arrays
-(:mod:`control.experiments.metrics`).
+lets the runtime zero its pressure transducers on the vented rig (the arm held at its
+start pose meanwhile, see :func:`control.compose.zero_transducers`), starts the
+scenario's task, ticks the loop itself so that the plant's truth (``rig.true_state()``)
+and the controller's state are recorded side by side at every tick, and computes the
+metrics of issue 5 from those arrays (:mod:`control.experiments.metrics`).
 """
 
 from __future__ import annotations
@@ -154,7 +155,7 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     -------
     RunResult
     """
-    from control.compose import build_sim_runtime
+    from control.compose import build_sim_runtime, zero_transducers
     from control.runtime.api import TaskSpec
 
     rate = float(s.run["rate_hz"])
@@ -174,6 +175,10 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
     runtime.run_for(0.0)  # configure and activate the rig
     if kind == "oscillate":
         rig.patient.set_oscillation(s.task["amplitude_m"], s.task["frequency_hz"])
+    zero = zero_transducers(runtime, rig)
+    # the telemetry of the zeroing ticks is not the run's
+    pre = runtime.telemetry_since(-math.inf)["t_s"]
+    t_pre = float(pre[-1]) if pre.shape[0] else -math.inf
     spec = task_spec(s)
     if spec is not None:
         runtime.start_task(TaskSpec(spec[0], spec[1]))
@@ -205,11 +210,12 @@ def run_scenario(s: Scenario, progress: bool = False) -> RunResult:
         bar.close()
     events = [{"seq": e.seq, "t_s": e.t_s, "kind": e.kind, "data": e.data}
               for e in runtime.events_since(0)]
-    tel = None if kind == "reach_game" else runtime.telemetry_since(-math.inf)
+    tel = None if kind == "reach_game" else runtime.telemetry_since(t_pre)
     series = rec.arrays(tel, dt)
     started = [e["t_s"] for e in events if e["kind"] == "task_started"]
     t_task = started[0] if started else float(series["t_s"][0])
     metrics = _common_metrics(series, events, total_s, wall, rig)
+    metrics.update(zero)
     if kind in ("position_sine", "min_jerk"):
         metrics.update(_tracking_metrics(series, t_task + lead, kind, dt))
     elif kind == "oscillate":
