@@ -78,9 +78,10 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
     state as it did without zeroing. Returns the zeroing's state, duration and offsets
     (with the simulated rig's true offsets beside them when ``rig`` is simulated).
 
-    A vented arm falls: with a simulated arm given as ``rig``, the hand is held at its
-    start pose meanwhile by its own static support wrench (a therapist holding the arm;
-    the simulated patient's ``static_support_wrench``), released when zeroing is done.
+    A vented arm falls: with a simulated arm given as ``rig``, the patient rests and the
+    hand is held at its start pose meanwhile by its own static support wrench (a
+    therapist holding the arm; the simulated patient's ``static_support_wrench``), let go
+    when zeroing is done.
     """
     z = runtime.zeroing
     t0 = runtime.clock.now()
@@ -88,6 +89,9 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
         return {"zeroing": z.state.value}
     hold = rig is not None and rig.info.kind == "arm" and hasattr(rig, "patient")
     if hold:
+        # The patient rests meanwhile: an arm moved while the chambers vent pumps them,
+        # and the zero would take that pressure for offset.
+        effort, rig.patient.effort = rig.patient.effort, "relaxed"
         x0 = rig.true_state()["x"]
         rig.push(rig.patient.static_support_wrench(x0), 3600.0)
     limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
@@ -97,6 +101,7 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
         runtime.tick()
     if hold:
         rig.push(np.zeros(4), 0.0)
+        rig.patient.effort = effort
     n = runtime.rig.info.n_chambers
     out: dict[str, Any] = {
         "zeroing": z.state.value,

@@ -75,6 +75,7 @@ class Patient:
         self.weak_spot_abs_m = np.asarray(geo.RBF_GRID_CENTRE_M) + np.asarray(cfg.weak_spot_m)
         self._intent: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._osc_centre: np.ndarray | None = None
+        self._osc_t0 = 0.0  # the oscillation starts where and when the hand first is
         self._push_f = np.zeros(4)
         self._push_until = -math.inf
         #: Clock time at plant time zero, s (the rig sets it; see set_intent_target_callback).
@@ -211,11 +212,13 @@ class Patient:
         elif self.effort == "oscillate":
             if self._osc_centre is None:
                 self._osc_centre = np.asarray(x_hand_m, dtype=float)[:3].copy()
+                self._osc_t0 = t_s
             w = 2 * math.pi * self.oscillate_hz
             A = self.oscillate_amplitude_m
+            ph = w * (t_s - self._osc_t0)
             out[3:6] = self._osc_centre
-            out[3] += A * math.sin(w * t_s)
-            out[6] = A * w * math.cos(w * t_s)
+            out[3] += A * math.sin(ph)
+            out[6] = A * w * math.cos(ph)
             out[9] = self.cfg.reach_gain_n_m
             out[10] = self.cfg.reach_damping_n_s_m
 

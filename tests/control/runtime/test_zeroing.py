@@ -7,7 +7,7 @@ import pytest
 
 from control import controller as ctl
 from control.clock import SimClock
-from control.compose import build_sim_runtime
+from control.compose import build_sim_runtime, zero_transducers
 from control.params import geometry as geo
 from control.params.physical import P_ATM_PA
 from control.rig.base import MockRig, Reading
@@ -228,3 +228,20 @@ def test_the_arm_zeroes_too_and_a_hold_task_waits_for_it():
     # what is left over is the vented excess that valve leakage holds (a few kPa, > 0)
     residual = rt.zeroing.offset_pa - rig._p_sensors.offset_pa[:8]
     assert np.all(residual > -500.0) and np.all(residual < 6000.0)
+
+
+def test_the_simulated_patient_rests_while_the_arm_is_zeroed():
+    """An arm moved while its chambers vent pumps them; the helper has the patient rest,
+    so the zero matches the one taken with a relaxed patient, and hands the effort back."""
+    zeros, hands = {}, {}
+    for effort in ("relaxed", "oscillate"):
+        rt, rig = build_sim_runtime(seed=5, rig_overrides={
+            "patient": {"attached": True, "effort": effort}})
+        out = zero_transducers(rt, rig)
+        assert out["zeroing"] == "done"
+        assert rig.patient.effort == effort
+        zeros[effort] = np.array(out["p_offset_pa"])
+        hands[effort] = rig.true_state()["x"][:3]
+    # the oscillating patient would have moved the hand by centimetres (5 cm, 1 Hz)
+    assert np.linalg.norm(hands["oscillate"] - hands["relaxed"]) < 1e-3
+    assert np.abs(zeros["oscillate"] - zeros["relaxed"]).max() < 300.0
