@@ -352,9 +352,10 @@ def prior_weights(kind: str, device: bool, arm_weight_n: float) -> np.ndarray:
     cold start lets a relaxed 40 N arm plus the orthosis's own weight sag some 60 cm,
     out of the RBF grid where the model cannot learn. A new patient therefore starts
     from the device's own calibration (its weight, learned once without a patient) plus
-    the patient's relaxed arm weight as a uniform upward force: the most support the
-    patient can need, which adaptation then reduces where they help. A patient's own
-    map from an earlier session replaces all of it (``import_learned``).
+    the patient's relaxed arm weight as a uniform upward force over the grid
+    (:func:`uniform_field_weights`): the most support the patient can need, which
+    adaptation then reduces where they help. A patient's own map from an earlier
+    session replaces all of it (``import_learned``).
     """
     a = np.zeros(N_A)
     if kind != "arm":
@@ -364,12 +365,33 @@ def prior_weights(kind: str, device: bool, arm_weight_n: float) -> np.ndarray:
         check_learned(data)
         a += np.asarray(data["a_hat"], dtype=float)
     if arm_weight_n > 0.0:
+        a[2 * N_RBF : 3 * N_RBF] += arm_weight_n * uniform_field_weights()  # z: upwards
+    return a
+
+
+_UNIFORM_W: np.ndarray | None = None
+
+
+def uniform_field_weights() -> np.ndarray:
+    """Weights ``w`` (N_RBF,) with ``g(x) . w ~= 1`` over the grid's box (eqs. 27-29).
+
+    The Gaussians of Appendix A are not normalized, so equal weights make a force that
+    is largest at the grid centre and falls off towards the faces (to 0.79 of it at the
+    centres of the top and bottom layers, 0.46 at the corners): a "uniform" prior made
+    that way is not uniform. These weights are the least-squares fit of a unit field at
+    points a quarter spacing apart filling the box of the centres; the fit is within
+    -10 %/+9 % of 1 everywhere in the box (worst at its corners and edges).
+    """
+    global _UNIFORM_W
+    if _UNIFORM_W is None:
         centres = position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
                                        geo.RBF_GRID_SHAPE)
-        g_sum = float(position.rbf_vector(np.asarray(geo.RBF_GRID_CENTRE_M, dtype=float),
-                                          centres, geo.RBF_SIGMA_M).sum())
-        a[2 * N_RBF : 3 * N_RBF] += arm_weight_n / g_sum  # z block: support upwards
-    return a
+        axes = [np.linspace(centres[:, k].min(), centres[:, k].max(), 4 * (n - 1) + 1)
+                for k, n in enumerate(geo.RBF_GRID_SHAPE)]
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        G = np.array([position.rbf_vector(p, centres, geo.RBF_SIGMA_M) for p in pts])
+        _UNIFORM_W = np.linalg.lstsq(G, np.ones(pts.shape[0]), rcond=None)[0]
+    return _UNIFORM_W.copy()
 
 
 def default_limits(params: ControllerParams) -> SafetyLimits:
