@@ -363,8 +363,10 @@ def _reach_metrics(series, events, runtime, rig) -> dict[str, Any]:
     shown = [e for e in events if e["kind"] == "target_shown"]
     centres = position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
                                    geo.RBF_GRID_SHAPE)
-    visited = series["x"][::20, :3]
-    # a centre is inside the visited region when the hand came within one sigma of it
+    # a centre is inside the visited region when the hand came within one sigma of it,
+    # at any recorded sample (the series is already every 20th tick: 3 mm apart at
+    # 0.15 m/s)
+    visited = series["x"][:, :3]
     d = np.sqrt(((centres[:, None, :] - visited[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
     inside = centres[d <= geo.RBF_SIGMA_M]
     a_hat = np.asarray(runtime.state.a_hat, dtype=float)

@@ -136,3 +136,30 @@ def test_vertical_map_agreement_takes_out_a_constant_load():
     assert offset == pytest.approx(25.0)
     corr, err, _ = m.map_agreement_vertical(learned + np.tile([3.0, -3.0], 20), deficit)
     assert err == pytest.approx(3.0)
+
+
+def test_reach_map_counts_every_centre_the_recorded_hand_came_near():
+    """The visited region is judged from every recorded sample (the runner records the
+    reaching game every 20th tick), so a short pass near a centre counts."""
+    from types import SimpleNamespace
+
+    from control.experiments.runner import _reach_metrics
+    from control.laws import position
+    from control.params import geometry as geo
+
+    centres = position.rbf_centres(geo.RBF_GRID_CENTRE_M, geo.RBF_SPACING_M,
+                                   geo.RBF_GRID_SHAPE)
+    home, far = centres[52], centres[70]  # 0.14 m apart
+    x = np.tile(np.r_[home, 0.0], (60, 1))  # 1.2 s at 20 ms a sample
+    x[23:28, :3] = far  # 0.1 s at the other centre
+    series = {"x": x, "F_des": np.zeros((60, 4))}
+    rng = np.random.default_rng(0)
+    runtime = SimpleNamespace(state=SimpleNamespace(a_hat=rng.uniform(0, 5, 360)))
+    rig = SimpleNamespace(patient=SimpleNamespace(
+        impairment_force=lambda c: np.array([0.0, 0.0, 10.0 + 50.0 * c[2] + 20.0 * c[0]])))
+    out = _reach_metrics(series, [], runtime, rig)
+    near = {i for i, c in enumerate(centres)
+            for p in (home, far) if np.linalg.norm(c - p) <= geo.RBF_SIGMA_M}
+    assert out["map_centres"] == len(near)
+    assert len(near) > len({i for i, c in enumerate(centres)
+                            if np.linalg.norm(c - home) <= geo.RBF_SIGMA_M})
