@@ -373,11 +373,12 @@ def _reach_metrics(series, events, runtime, rig) -> dict[str, Any]:
     learned = np.array([position.model_force(position.rbf_vector(c, centres, geo.RBF_SIGMA_M),
                                              a_hat) for c in inside]).reshape(-1, 3)
     deficit = np.array([rig.patient.impairment_force(c) for c in inside]).reshape(-1, 3)
-    # The deficit is vertical; a_hat also learns the orthosis's own weight (and the arm
-    # weight the patient does not hold), which varies little over the visited region.
-    # Compare the vertical component with that taken out as a constant offset.
-    # (The plant's static_support_force would give the orthosis part exactly, but its
-    # least-squares inverse statics return ~1e9 N at near-singular centres.)
+    # The deficit is vertical; a_hat also learns the orthosis's own weight (17-24 N over
+    # the centres the impairment-map scenario visits). Compare the vertical component
+    # with that taken out as a constant offset. (The plant's static_support_force at the
+    # working theta_z is not better: the map holds the weight at the postures actually
+    # used, and the inverse statics return ~1e9 N at near-singular centres; see
+    # docs/scenarios.md.)
     corr, rmse, offset = mt.map_agreement_vertical(learned[:, 2], deficit[:, 2])
     times = [e["data"]["elapsed_s"] for e in reached]
     return {
