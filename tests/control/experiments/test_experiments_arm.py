@@ -30,7 +30,7 @@ def test_fig10_kalman_less_noisy_and_less_delayed_than_butterworth():
     assert k["velocity_lag_ms"] < b["velocity_lag_ms"]
 
 
-@pytest.mark.xfail(reason="measured effort ratio 0.88 (302 vs 341 V/s in the full run)",
+@pytest.mark.xfail(reason="measured effort ratio 0.88 (303 vs 343 V/s in the full run)",
                    strict=True)
 def test_fig11_kalman_effort_at_most_half_of_butterworth():
     base = {"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 1.0},
@@ -40,7 +40,7 @@ def test_fig11_kalman_effort_at_most_half_of_butterworth():
     assert ek["control_effort_v_s"] <= 0.5 * eb["control_effort_v_s"]
 
 
-@pytest.mark.xfail(reason="last/first ratio 0.41 at 2 Hz in the full 90 s run (3.6 vs 8.7 mm)",
+@pytest.mark.xfail(reason="last/first ratio 0.35 at 2 Hz in the full 90 s run (3.1 vs 8.8 mm)",
                    strict=True)
 def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz():
     m = _run({"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 2.0},
