@@ -61,9 +61,7 @@ __all__ = [
     "cholesky",
     "cholesky_solve",
     "dynamics_terms",
-    "solve_spd",
     "views",
-    "window_energy",
 ]
 
 # Packed mechanical parameters ``mp``.
@@ -281,31 +279,6 @@ def cholesky_solve(Lw, b, out):
         for k in range(i + 1, n):
             v -= Lw[k, i] * out[k]
         out[i] = v / Lw[i, i]
-
-
-def solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A^-1 b`` for a symmetric positive definite ``A`` (Python convenience)."""
-    Lw = np.zeros_like(A)
-    out = np.zeros_like(b)
-    cholesky(A, Lw)
-    cholesky_solve(Lw, b, out)
-    return out
-
-
-@numba.njit(cache=True, error_model="numpy")
-def window_energy(q, qd, L_q, L_M, L_tg, L_V):
-    """Kinetic plus potential energy of the linearized model at (q, qd), J."""
-    dq = q - L_q
-    M = L_M[0].copy()
-    for k in range(4):
-        M += L_M[1 + k] * dq[k]
-    T = 0.5 * qd @ (M @ qd)
-    V = L_V[0]
-    for i in range(4):
-        V -= L_tg[0, i] * dq[i]
-        for k in range(4):
-            V -= 0.5 * dq[i] * L_tg[1 + k, i] * dq[k]
-    return T + V
 
 
 @numba.njit(cache=True, error_model="numpy")
