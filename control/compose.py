@@ -54,7 +54,9 @@ def build_sim_runtime(
     """A runtime on a simulated rig; the simulated patient sees the game's targets.
 
     Returns ``(runtime, rig)``; with no clock given the run is on a fresh
-    :class:`control.clock.SimClock` (advance it with ``runtime.run_for``).
+    :class:`control.clock.SimClock` (advance it with ``runtime.run_for``). A simulated arm
+    has its potentiometers calibrated on a jig first (``controller["pots"]`` unless
+    given; :func:`control.calibrate.fit_pot_calibration`).
     """
     clock = clock or SimClock()
     rig = build_sim_rig(clock, kind, rig_overrides, seed)
@@ -65,6 +67,13 @@ def build_sim_runtime(
         patient = {**rig.patient_geometry(),
                    "arm_weight_n": cfg.arm_weight_n if cfg.attached else 0.0}
         on_target = rig.patient.set_intent_target_callback()
+        if "pots" not in (controller or {}):
+            # the simulated rig comes calibrated, as a real one is once on a jig
+            from control.calibrate import fit_pot_calibration, jig_poses
+
+            poses = jig_poses()
+            controller = {**(controller or {}),
+                          "pots": fit_pot_calibration(poses, rig.jig_pot_readings(poses))}
     runtime = build_runtime(rig, clock, controller, patient, rate_hz, on_target, **runtime_kw)
     return runtime, rig
 

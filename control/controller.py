@@ -155,6 +155,9 @@ class ControllerParams:
     a_hat_prior: np.ndarray = dataclasses.field(repr=False, default=None)
     #: The device's own weight map alone: what zero-force mode applies, (360,).
     a_hat_device: np.ndarray = dataclasses.field(repr=False, default=None)
+    #: Potentiometer calibration, (8,): each joint's volts at zero angle, then volts per
+    #: radian (:func:`pot_calibration`); nominal when none was given.
+    pots: np.ndarray = dataclasses.field(repr=False, default=None)
     P: np.ndarray = dataclasses.field(repr=False, default=None)  # everything, packed
 
     def __post_init__(self) -> None:
@@ -171,7 +174,7 @@ class ControllerParams:
         return geo.TUBE_LENGTH_M / phys.SPEED_OF_SOUND_M_S + spool
 
     OPTIONS = ("estimator", "smoothing", "adaptation", "leak_adaptation", "valve_map", "gains",
-               "prior")
+               "prior", "pots")
 
     @classmethod
     def build(
@@ -185,7 +188,8 @@ class ControllerParams:
 
         ``options``: ``estimator`` ("kalman" | "butterworth" | "raw"), ``smoothing``,
         ``adaptation``, ``leak_adaptation`` (bools), ``valve_map`` ("characterized" |
-        "published" | a path), ``gains`` (a mapping of :class:`ControllerGains` fields).
+        "published" | a path), ``gains`` (a mapping of :class:`ControllerGains` fields),
+        ``pots`` (a potentiometer calibration, :func:`pot_calibration`, or a path to one).
         ``patient``: ``upper_arm_length_m``, ``shoulder_offset_m``.
         """
         o = dict(options or {})
@@ -219,6 +223,7 @@ class ControllerParams:
         return cls._derive(
             a_hat_prior=prior_weights(kind, prior != "none", arm_weight_n),
             a_hat_device=prior_weights(kind, prior != "none", 0.0),
+            pots=pot_calibration(o.get("pots")),
             kind=kind,
             gains=gains,
             estimator=est,
@@ -277,7 +282,7 @@ def _pack_all(p: ControllerParams) -> np.ndarray:
 
 def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     """Scalar gains and switches in a fixed order the kernel reads by index."""
-    v = np.zeros(44)
+    v = np.zeros(52)
     v[0:4] = g.Lambda
     v[4:8] = g.K_P
     v[8:12] = g.K_D
@@ -297,8 +302,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[29] = g.force_rate_limit_n_s
     v[30] = g.fdot_cutoff_hz
     v[31] = geo.ACCEL_V0
-    v[32] = geo.POT_V0
-    v[33] = geo.POT_V_PER_RAD
+    # 32-33 held the one nominal potentiometer calibration; per joint it is 44-51
     v[34] = geo.RBF_SIGMA_M
     v[35] = phys.P_ATM_PA
     v[36] = geo.ACCEL_BASELINE_M
@@ -306,6 +310,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[38] = phys.K_AIR
     v[39] = phys.R_AIR_J_KG_K
     v[40] = phys.T_AIR_K
+    v[44:52] = kw["pots"] if kw.get("pots") is not None else pot_calibration(None)
     return v
 
 
@@ -327,6 +332,7 @@ def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> Contr
     return ControllerParams._derive(
         a_hat_prior=params.a_hat_prior,
         a_hat_device=params.a_hat_device,
+        pots=params.pots,
         kind=params.kind,
         gains=gains,
         estimator=est,
@@ -338,6 +344,39 @@ def update_params(params: ControllerParams, changes: Mapping[str, Any]) -> Contr
         valve_map=params.valve_map,
         dt=params.dt,
     )
+
+
+def pot_calibration(cal: Mapping[str, Any] | str | Path | None) -> np.ndarray:
+    """The potentiometers' calibration as the kernel reads it: (8,) volts, volts/rad.
+
+    ``cal`` is ``None`` (the nominal ``POT_V0`` and ``POT_V_PER_RAD`` for every joint), a
+    mapping with ``v0_v`` and ``v_per_rad`` (four each, as
+    :func:`control.calibrate.fit_pot_calibration` writes them) or a path to a JSON file
+    holding one. A gain more than 10 % from nominal or a zero angle outside the ADC's
+    range is refused: it is a wiring or jig error, not a calibration.
+    """
+    if cal is None:
+        return np.r_[np.full(4, geo.POT_V0), np.full(4, geo.POT_V_PER_RAD)]
+    if isinstance(cal, (str, Path)):
+        with open(cal, encoding="utf-8") as fh:
+            cal = json.load(fh)
+    try:
+        v0 = np.asarray(cal["v0_v"], dtype=float)
+        gain = np.asarray(cal["v_per_rad"], dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError("a potentiometer calibration needs v0_v and v_per_rad, four "
+                         "numbers each") from exc
+    if v0.shape != (4,) or gain.shape != (4,) or not np.all(np.isfinite(np.r_[v0, gain])):
+        raise ValueError("a potentiometer calibration needs v0_v and v_per_rad, four "
+                         "finite numbers each")
+    off = np.abs(gain / geo.POT_V_PER_RAD - 1.0)
+    if np.any(off > 0.10):
+        j = int(np.argmax(off))
+        raise ValueError(f"potentiometer {j + 1}: {gain[j]:.4g} V/rad is more than 10 % "
+                         f"from the nominal {geo.POT_V_PER_RAD:.4g} V/rad")
+    if np.any((v0 < 0.0) | (v0 > 10.0)):
+        raise ValueError("a potentiometer's zero-angle voltage must lie within 0-10 V")
+    return np.r_[v0, gain]
 
 
 #: The device calibration: weights learned on a rig with no patient attached (the
@@ -446,7 +485,7 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     G = P[int(P[6]) : int(P[6]) + 24].reshape((4, 3, 2))
     bw_b = P[int(P[7]) : int(P[7]) + 3]
     bw_a = P[int(P[8]) : int(P[8]) + 3]
-    k = P[int(P[9]) : int(P[9]) + 44]
+    k = P[int(P[9]) : int(P[9]) + 52]
     vmap = P[int(P[10]) : int(P[10]) + int(P[12])]
     a_device = P[int(P[11]) : int(P[11]) + 3 * N_RBF]
     N = S.copy()
@@ -460,7 +499,7 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     q = np.zeros(4)
     if is_arm:
         for j in range(4):
-            q[j] = (pot_v[j] - k[32]) / k[33]
+            q[j] = (pot_v[j] - k[44 + j]) / k[48 + j]
         x_m, J_e, ln, J_c = kinematics.arm_kinematics(q, g)
     r_hat = S[0:12].reshape(4, 3)
     # --- estimator (eq. 8) or the baseline ------------------------------------------
@@ -627,7 +666,8 @@ def initial_state(params: ControllerParams, reading: Reading | None = None) -> C
     bound = np.repeat(params.gains.a_max_n, N_RBF)
     S[a:b] = np.clip(params.a_hat_prior, -bound, bound)
     if reading is not None and params.kind == "arm":
-        q = (np.asarray(reading.pot_v) - geo.POT_V0) / geo.POT_V_PER_RAD
+        pots = params.k_vec[44:52]
+        q = (np.asarray(reading.pot_v) - pots[:4]) / pots[4:]
         x_m = kinematics.forward_kinematics(q, params.g_packed)
         a_m = _accel_task_v(np.asarray(reading.accel_v, dtype=float), x_m[3], geo.ACCEL_V0)
         a, b = _OFF["r_hat"]

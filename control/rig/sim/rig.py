@@ -223,6 +223,20 @@ class SimRig(SimRigBase):
         """The patient's kinematic parameters for the controller (ua and v, m)."""
         return {"upper_arm_length_m": self.geometry.ua_m, "shoulder_offset_m": self.geometry.v_m}
 
+    def jig_pot_readings(self, q_rad: np.ndarray, samples: int = 200) -> np.ndarray:
+        """Mean potentiometer volts with the arm held in a jig at ``q_rad`` ((K, 4) rad).
+
+        The jig holds the joints exactly; the sensors are the rig's own (fixed errors,
+        noise, ADC). The plant is not moved.
+        """
+        q = np.atleast_2d(np.asarray(q_rad, dtype=float))
+        out = np.empty((q.shape[0], 4))
+        for k in range(q.shape[0]):
+            qk = np.ascontiguousarray(q[k])
+            out[k] = np.mean([self._sensors.sample(qk, self._acc, self._p, self.p_supply_pa)[:4]
+                              for _ in range(samples)], axis=0)
+        return out
+
     def push(self, force_n: np.ndarray, duration_s: float) -> None:
         """Push the hand with ``force_n`` for ``duration_s`` s from now.
 
