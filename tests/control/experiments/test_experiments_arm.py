@@ -40,11 +40,11 @@ def test_fig11_kalman_effort_at_most_half_of_butterworth():
     assert ek["control_effort_v_s"] <= 0.5 * eb["control_effort_v_s"]
 
 
-@pytest.mark.xfail(reason="last/first ratio 0.35 at 2 Hz in the full 90 s run (3.1 vs 8.8 mm)",
-                   strict=True)
 def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz():
+    # the paper's 90 s (about 7 s here): in 20 s the last 2 s are barely past the
+    # gradual start and no controller could show the claim
     m = _run({"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 2.0},
-              "run": {"duration_s": 20.0}})
+              "run": {"duration_s": 90.0}})
     assert m["supervisor_trips"] == 0
     assert m["rms_error_last_m"] <= m["rms_error_first_m"] / 3
     assert m["rms_error_last_m"] <= 0.005
