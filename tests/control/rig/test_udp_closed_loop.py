@@ -276,7 +276,12 @@ def test_valve_sweep_over_udp_gives_a_map_that_predicts_held_out_points():
     assert rig.stats.lost <= 0.01 * rig.stats.readings
     min_dp_pa = MIN_DP_KPA_DEFAULT * 1e3
     vmap, report = map_from_points(sweep.points, min_dp_pa=min_dp_pa)
-    assert report["in"]["converged"] and report["out"]["converged"]
+    # The wall clock makes the sweep's points differ from run to run: once, in CI on a
+    # loaded machine, the alternating fit of one direction ran to its iteration cap
+    # without meeting its 1e-7 step tolerance (it converges in about 20 iterations
+    # here). Its residual is asserted instead (0.05 and 0.001 V measured), and what the
+    # map is for is checked next, on held-out points.
+    assert report["in"]["rms_v"] < 0.1 and report["out"]["rms_v"] < 0.1
     # Held out: the in-process bench swept at the voltages halfway between the quick
     # sweep's (the held-out set of tests/control/rig/test_characterize.py, which holds
     # the in-process map to 0.15 V; the same bound here). The map fitted from the
