@@ -14,6 +14,7 @@ import numpy as np
 
 from control import controller as ctl
 from control.clock import Clock, SimClock
+from control.runtime.api import Mode
 from control.runtime.loop import Runtime
 
 __all__ = ["build_runtime", "build_sim_rig", "build_sim_runtime", "zero_transducers"]
@@ -105,7 +106,7 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
         rig.push(rig.patient.static_support_wrench(x0), 3600.0)
     limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
     for _ in range(limit):
-        if z.done or runtime.mode.value == "fault":
+        if z.done or runtime.mode is Mode.FAULT:
             break
         runtime.tick()
     if hold:

@@ -164,6 +164,11 @@ class ControllerParams:
         object.__setattr__(self, "P", _pack_all(self))
 
     @property
+    def p_atm_pa(self) -> float:
+        """The atmospheric pressure the chamber-force law (eq. 12) assumes, Pa."""
+        return float(self.k_vec[35])
+
+    @property
     def actuation_delay_s(self) -> float:
         """Delay from a valve command to the chamber the controller believes, s.
 
@@ -666,7 +671,7 @@ def initial_state(params: ControllerParams, reading: Reading | None = None) -> C
     bound = np.repeat(params.gains.a_max_n, N_RBF)
     S[a:b] = np.clip(params.a_hat_prior, -bound, bound)
     if reading is not None and params.kind == "arm":
-        pots = params.k_vec[44:52]
+        pots = params.k_vec[44:52]  # as the kernel reads them
         q = (np.asarray(reading.pot_v) - pots[:4]) / pots[4:]
         x_m = kinematics.forward_kinematics(q, params.g_packed)
         a_m = _accel_task_v(np.asarray(reading.accel_v, dtype=float), x_m[3], geo.ACCEL_V0)

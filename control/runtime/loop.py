@@ -37,12 +37,7 @@ from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec, json
 from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
 from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
 from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
-from control.runtime.zeroing import (
-    PressureZeroing,
-    ZeroingSettings,
-    ZeroState,
-    controller_p_atm,
-)
+from control.runtime.zeroing import PressureZeroing, ZeroingSettings, ZeroState
 
 __all__ = ["Runtime"]
 
@@ -183,7 +178,7 @@ class Runtime:
         self._seq = 0
         self._last_tick_start = 0.0
         self._restart_estimator = False
-        self.zeroing = PressureZeroing(rig.info.n_chambers, controller_p_atm(params),
+        self.zeroing = PressureZeroing(rig.info.n_chambers, params.p_atm_pa,
                                        self.period_s, zeroing)
         self._zero_on = zeroing is not None
         #: A task asked for while the transducers are being zeroed: it starts when done.

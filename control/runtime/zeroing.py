@@ -45,16 +45,7 @@ import numpy as np
 from control.rig.base import Reading
 from control.runtime.supervisor import Rule, Trip
 
-__all__ = ["PressureZeroing", "ZeroState", "ZeroingSettings", "controller_p_atm"]
-
-#: Index of the atmospheric pressure in the controller's packed gains
-#: (``control.controller._pack_gains``: ``v[35] = P_ATM_PA``).
-_K_P_ATM = 35
-
-
-def controller_p_atm(params) -> float:
-    """The atmospheric pressure the controller's chamber-force law (eq. 12) assumes, Pa."""
-    return float(params.k_vec[_K_P_ATM])
+__all__ = ["PressureZeroing", "ZeroState", "ZeroingSettings"]
 
 
 class ZeroState(enum.Enum):

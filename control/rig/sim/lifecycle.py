@@ -36,17 +36,15 @@ def leak_conductances(cfg: SimConfig, n_valves: int,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _all_finite(u):
-    for x in u:  # noqa: SIM110 - a loop, not a generator, compiles in numba
+def _hold_voltages(u, out):
+    """Copy ``u`` clipped to 0-10 V into ``out``; False (and ``out`` untouched) if any
+    voltage is not finite."""
+    for x in u:
         if not math.isfinite(x):
             return False
-    return True
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _clip_into(u, lo, hi, out):
     for i in range(u.shape[0]):
-        out[i] = min(max(u[i], lo), hi)
+        out[i] = min(max(u[i], 0.0), 10.0)
+    return True
 
 
 class SimRigBase:
@@ -120,10 +118,9 @@ class SimRigBase:
             u = np.asarray(u, dtype=np.float64)
         if u.shape != self._u.shape:
             raise ValueError(f"command has shape {u.shape}, expected ({self.info.n_chambers},)")
-        if not _all_finite(u):
-            raise ValueError("command holds a non-finite voltage")
         self._catch_up()  # the old voltages held until this instant (zero-order hold)
-        _clip_into(u, 0.0, 10.0, self._u)
+        if not _hold_voltages(u, self._u):
+            raise ValueError("command holds a non-finite voltage")
 
     def safe_state(self) -> None:
         """Every valve to 0 V: all chambers vent to atmosphere."""

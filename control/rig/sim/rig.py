@@ -226,16 +226,12 @@ class SimRig(SimRigBase):
     def jig_pot_readings(self, q_rad: np.ndarray, samples: int = 200) -> np.ndarray:
         """Mean potentiometer volts with the arm held in a jig at ``q_rad`` ((K, 4) rad).
 
-        The jig holds the joints exactly; the sensors are the rig's own (fixed errors,
-        noise, ADC). The plant is not moved.
+        The jig holds the joints exactly; the potentiometers are the rig's own (fixed
+        errors, noise, ADC), sampled from their own noise stream. The plant is not moved.
         """
         q = np.atleast_2d(np.asarray(q_rad, dtype=float))
-        out = np.empty((q.shape[0], 4))
-        for k in range(q.shape[0]):
-            qk = np.ascontiguousarray(q[k])
-            out[k] = np.mean([self._sensors.sample(qk, self._acc, self._p, self.p_supply_pa)[:4]
-                              for _ in range(samples)], axis=0)
-        return out
+        return np.array([np.mean([self._pots.sample(np.ascontiguousarray(qk))
+                                  for _ in range(samples)], axis=0) for qk in q])
 
     def push(self, force_n: np.ndarray, duration_s: float) -> None:
         """Push the hand with ``force_n`` for ``duration_s`` s from now.

@@ -204,23 +204,17 @@ _SP_SIZE = _SP_SCAL + 9
 def _arm_sample(q, acc, p_true, p_supply, SP, acc_state, w, out):
     """All 17 channels of the arm in one call: pots (4), accelerometers (4), pressures (9).
 
+    The pot and accelerometer models are :func:`_pot_volts` and :func:`_accel_volts`;
     ``w`` holds 17 standard normal numbers; ``acc_state`` is the accelerometers' AR(1)
     noise (updated). ``out[16]`` is the supply transducer.
     """
     lsb = SP[_SP_SCAL + 1]
     max_code = SP[_SP_SCAL + 2]
-    noise_pot = SP[_SP_SCAL]
-    for i in range(4):
-        out[i] = SP[_SP_POT_V0 + i] + SP[_SP_POT_GAIN + i] * q[i] + noise_pot * w[i]
-    sigma = SP[_SP_SCAL + 3]
-    a_pole = SP[_SP_SCAL + 4]
-    b = np.sqrt(1.0 - a_pole * a_pole) * sigma
-    for i in range(4):
-        acc_state[i] = a_pole * acc_state[i] + b * w[4 + i]
-        v = (SP[_SP_SCAL + 5] + (acc[i] + acc_state[i]) / SP[_SP_ACC_ALPHA + i]
-             + SP[_SP_ACC_BIAS + i])
-        out[4 + i] = min(max(v, SP[_SP_SCAL + 6]), SP[_SP_SCAL + 7])
-    _adc(out[0:8], lsb, max_code, out[0:8])
+    _pot_volts(q, SP[_SP_POT_V0:_SP_POT_V0 + 4], SP[_SP_POT_GAIN:_SP_POT_GAIN + 4],
+               SP[_SP_SCAL], w[0:4], lsb, max_code, out[0:4])
+    _accel_volts(acc, acc_state, SP[_SP_SCAL + 4], SP[_SP_SCAL + 3], w[4:8], SP[_SP_SCAL + 5],
+                 SP[_SP_ACC_ALPHA:_SP_ACC_ALPHA + 4], SP[_SP_ACC_BIAS:_SP_ACC_BIAS + 4],
+                 SP[_SP_SCAL + 6], SP[_SP_SCAL + 7], lsb, max_code, out[4:8])
     noise_p = SP[_SP_SCAL + 8]
     for i in range(8):
         out[8 + i] = p_true[i] + SP[_SP_P_OFF + i] + noise_p * w[8 + i]

@@ -271,17 +271,22 @@ def estop(
     return runtime_status(runtime, live, settings)
 
 
+def _audited(db, user, command, action: str) -> None:
+    """Run a runtime ``command`` (a refusal becomes a 409) and audit it as ``action``."""
+    try:
+        command()
+    except Exception as exc:
+        raise _refused(exc) from exc
+    audit.record(db, user_id=user.id, action=action)
+    db.commit()
+
+
 @router.post("/reset", response_model=RuntimeStatus, responses=_503)
 def reset(
     user: CurrentUser, db: DbDep, runtime: RuntimeDep, live: LiveDep, settings: SettingsDep
 ) -> dict[str, Any]:
     """Leave FAULT or ESTOPPED for INACTIVE (an explicit operator action)."""
-    try:
-        runtime.reset()
-    except Exception as exc:
-        raise _refused(exc) from exc
-    audit.record(db, user_id=user.id, action="runtime_reset")
-    db.commit()
+    _audited(db, user, runtime.reset, "runtime_reset")
     return runtime_status(runtime, live, settings)
 
 
@@ -291,12 +296,7 @@ def rezero(
 ) -> dict[str, Any]:
     """Zero the chamber pressure transducers again (vented; refused while a task runs:
     the refusal arrives as an event)."""
-    try:
-        runtime.rezero()
-    except Exception as exc:
-        raise _refused(exc) from exc
-    audit.record(db, user_id=user.id, action="runtime_rezero")
-    db.commit()
+    _audited(db, user, runtime.rezero, "runtime_rezero")
     return runtime_status(runtime, live, settings)
 
 

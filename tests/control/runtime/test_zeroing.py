@@ -14,7 +14,7 @@ from control.rig.base import MockRig, Reading
 from control.runtime.api import Mode, TaskSpec
 from control.runtime.loop import Runtime
 from control.runtime.supervisor import Rule
-from control.runtime.zeroing import ZeroingSettings, ZeroState, controller_p_atm
+from control.runtime.zeroing import ZeroingSettings, ZeroState
 
 #: Short timings for the mock rig (noise-free, so one short window is steady).
 FAST = ZeroingSettings(vent_s=0.05, window_s=0.04, timeout_s=0.5)
@@ -49,7 +49,7 @@ def kinds(rt: Runtime) -> list[str]:
 
 def test_the_zero_is_the_controllers_atmosphere():
     params = ctl.ControllerParams.build("arm")
-    assert controller_p_atm(params) == P_ATM_PA
+    assert params.p_atm_pa == P_ATM_PA
 
 
 def test_a_vented_mock_rig_zeroes_its_offsets_and_every_reading_is_corrected():
