@@ -271,7 +271,7 @@ def _pack_all(p: ControllerParams) -> np.ndarray:
     """All kernel parameters in one vector: a header of offsets, then the blocks."""
     device = p.a_hat_device if p.a_hat_device is not None else np.zeros(N_A)
     blocks = [
-        p.g_packed.ravel(), p.cyl_packed.ravel(), p.centres.ravel(), p.Phi.ravel(),
+        p.g_packed.ravel(), p.cyl_packed.T.ravel(), p.centres.ravel(), p.Phi.ravel(),
         p.G.ravel(), p.bw_b, p.bw_a, p.k_vec, p.map_packed, device,
     ]
     header = np.zeros(16)
@@ -484,7 +484,9 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     is_arm = P[0] > 0.5
     n_cyl = int(P[1])
     g = P[int(P[2]) : int(P[2]) + 63].reshape((21, 3))
-    cyl = P[int(P[3]) : int(P[3]) + 6 * n_cyl].reshape((n_cyl, 6))
+    # cylinder constants by column (a_A, a_B, l_ret, stroke, V_dead_A, V_dead_B), each a
+    # contiguous row over the cylinders
+    cyl = P[int(P[3]) : int(P[3]) + 6 * n_cyl].reshape((6, n_cyl))
     centres = P[int(P[4]) : int(P[4]) + 3 * N_RBF].reshape((N_RBF, 3))
     Phi = P[int(P[5]) : int(P[5]) + 36].reshape((4, 3, 3))
     G = P[int(P[6]) : int(P[6]) + 24].reshape((4, 3, 2))
@@ -496,20 +498,21 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     N = S.copy()
     n_ch = 2 * n_cyl
     est = int(k[28])
+    # Every temporary of the kernel is a view into one scratch allocation.
+    W = np.zeros(120)
+    q, x_hat, xd_hat, F, s = W[0:4], W[4:8], W[8:12], W[12:16], W[16:20]
+    f_d, fd, mdot, u = W[20:24], W[24:28], W[28:36], W[36:44]
+    Psi, Omega, Phi_l, lc = W[44:48], W[48:52], W[52:56], W[56:60]
+    ld, coupling, x_m, ln = W[60:64], W[64:68], W[68:72], W[72:76]
+    J_e = W[88:104].reshape((4, 4))
+    J_c = W[104:120].reshape((4, 4))
     # --- sensors -> task position (Appendix B) and accelerations -------------------
-    x_m = np.zeros(4)
-    J_e = np.eye(4)
-    J_c = np.eye(4)
-    ln = np.zeros(4)
-    q = np.zeros(4)
     if is_arm:
         for j in range(4):
             q[j] = (pot_v[j] - k[44 + j]) / k[48 + j]
         x_m, J_e, ln, J_c = kinematics.arm_kinematics(q, g)
     r_hat = S[0:12].reshape(4, 3)
     # --- estimator (eq. 8) or the baseline ------------------------------------------
-    x_hat = np.zeros(4)
-    xd_hat = np.zeros(4)
     if is_arm:
         a_m = _accel_task_v(accel_v, x_m[3], k[31])
         r_new = estimator.observer_step(r_hat, x_m, a_m, Phi, G)
@@ -532,7 +535,6 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     a0 = 28
     a_hat = S[a0 : a0 + 360]
     l0 = a0 + 360
-    leak = S[l0 : l0 + 8].copy()
     o = l0 + 8
     N[o : o + 4] = q
     N[o + 4 : o + 8] = x_hat
@@ -543,8 +545,6 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     # --- position law (eqs. 2-5) ----------------------------------------------------
     x_d = ref_vec[0:4]
     xd_d = ref_vec[4:8]
-    F = np.zeros(4)
-    s = np.zeros(4)
     if is_arm and (mode == 1 or mode == 2):
         s, _w = position.sliding_surface(x_hat, xd_hat, x_d, xd_d, k[0:4])
         gv = position.rbf_vector(x_hat, centres, k[34])
@@ -571,14 +571,12 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     N[o + 16 : o + 20] = F
     N[o + 20 : o + 24] = dF
     # --- cylinder forces (eq. 11) -----------------------------------------------------
-    f_d = np.zeros(4)
     if is_arm:
         if mode == 1 or mode == 2:
             f_d = kinematics.cylinder_forces(J_e, J_c, F)
     elif mode == 3:
         f_d[0] = ref_vec[12]
     # rate of f_d: analytic on the bench, filtered difference on the arm
-    fd = np.zeros(4)
     if is_arm:
         beta = 1.0 - math.exp(-2.0 * math.pi * k[30] * dt)
         for c in range(4):
@@ -589,16 +587,15 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     N[o + 24 : o + 28] = f_d
     N[o + 28 : o + 32] = fd
     # --- chamber forces (eq. 13 / 26), measured forces, volumes -------------------
-    u = np.full(8, 0.0)
     if mode == 0:
         N[o + 44 : o + 52] = 0.0
         for c in range(n_cyl):
-            N[o + 32 + c] = p_pa[2 * c] * cyl[c, 0] - p_pa[2 * c + 1] * cyl[c, 1] - (
-                k[35] * (cyl[c, 0] - cyl[c, 1]))
+            N[o + 32 + c] = p_pa[2 * c] * cyl[0, c] - p_pa[2 * c + 1] * cyl[1, c] - (
+                k[35] * (cyl[0, c] - cyl[1, c]))
         return N, u[:n_ch]
     n = n_cyl
-    aA = cyl[:n, 0].copy()
-    aB = cyl[:n, 1].copy()
+    aA = cyl[0]
+    aB = cyl[1]
     f_atm = k[35] * (aA - aB)  # atmosphere on the exposed rod (eq. 12)
     # f_0: the least chamber force, a pressure margin above atmosphere on the rod side
     # (eq. 13; ControllerGains.p_0_margin_pa); the cap side's least force is f_0 + f_atm.
@@ -610,28 +607,26 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
         fA_d, fB_d, fdA_d, fdB_d = chambers.desired_chamber_forces_unsmoothed(
             f_d[:n], fd[:n], f_0, f_atm)
     fA, fB = force.chamber_forces_from_pressure(p_pa[: 2 * n], aA, aB)
-    ld = np.zeros(n)
-    coupling = np.zeros(n)
-    lc = np.empty(n)
     if is_arm:
         ld = kinematics.cylinder_rates(J_e, J_c, xd_hat)
         coupling = kinematics.cylinder_rates(J_e, J_c, s)  # J_c J_e^-1 s (eq. 17)
-        lc[:] = ln[:n]
+        lc = ln
     else:
-        lc[:] = cyl[:n, 2] + k[37]  # the bench's rod is held
-    VA, VB, VdA, VdB = force.chamber_volumes(lc, ld, cyl[:n, 2].copy(), cyl[:n, 3].copy(),
-                                             aA, aB, cyl[:n, 4].copy(), cyl[:n, 5].copy())
-    lA = leak[0 : 2 * n : 2].copy()
-    lB = leak[1 : 2 * n : 2].copy()
-    Psi = np.full(n, k[19])
-    Omega = np.full(n, k[20])
+        ld, coupling, lc = ld[:n], coupling[:n], lc[:n]
+        lc[:] = cyl[2] + k[37]  # the bench's rod is held
+    VA, VB, VdA, VdB = force.chamber_volumes(lc, ld, cyl[2], cyl[3], aA, aB, cyl[4], cyl[5])
+    lA = S[l0 : l0 + 2 * n : 2]
+    lB = S[l0 + 1 : l0 + 2 * n : 2]
+    Psi, Omega, Phi_l = Psi[:n], Omega[:n], Phi_l[:n]
+    Psi[:] = k[19]
+    Omega[:] = k[20]
+    Phi_l[:] = k[21]
     mA, mB = force.mass_flows(fA, fB, fA_d, fB_d, fdA_d, fdB_d, VA, VB, VdA, VdB, aA, aB,
                               lA, lB, coupling, Psi, Omega, k[38], k[39], k[40])
     if k[27] > 0.5:
         ftA, ftB = force.force_errors(fA, fB, fA_d, fB_d)
-        lA, lB = force.leak_update(lA, lB, ftA, ftB, VA, VB, aA, aB, np.full(n, k[21]),
-                                   Omega, k[38], k[39], k[40], -k[22], k[22], dt)
-    mdot = np.zeros(8)
+        lA, lB = force.leak_update(lA, lB, ftA, ftB, VA, VB, aA, aB, Phi_l, Omega, k[38],
+                                   k[39], k[40], -k[22], k[22], dt)
     for c in range(n):
         N[o + 32 + c] = fA[c] - fB[c] - f_atm[c]
         N[o + 36 + c] = fA_d[c]

@@ -97,13 +97,12 @@ _N_TWISTS = (1, 2, 3, 4, 5)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rot(w, th):
-    """Rodrigues: rotation by ``th`` about the unit vector ``w`` (3x3)."""
+def _rot(w, th, R):
+    """Rodrigues: rotation by ``th`` about the unit vector ``w``, into ``R[:3, :3]``."""
     c = math.cos(th)
     s = math.sin(th)
     v = 1.0 - c
     x, y, z = w[0], w[1], w[2]
-    R = np.empty((3, 3))
     R[0, 0] = c + x * x * v
     R[0, 1] = x * y * v - z * s
     R[0, 2] = x * z * v + y * s
@@ -113,17 +112,14 @@ def _rot(w, th):
     R[2, 0] = z * x * v - y * s
     R[2, 1] = z * y * v + x * s
     R[2, 2] = c + z * z * v
-    return R
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _twist_exp(w, p, th, out):
     """exp(xi th) for a revolute twist of axis ``w`` through ``p``: out = [R, (I - R) p]."""
-    R = _rot(w, th)
+    _rot(w, th, out)
     for i in range(3):
-        for j in range(3):
-            out[i, j] = R[i, j]
-        out[i, 3] = p[i] - (R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2])
+        out[i, 3] = p[i] - (out[i, 0] * p[0] + out[i, 1] * p[1] + out[i, 2] * p[2])
         out[3, i] = 0.0
     out[3, 3] = 1.0
 
@@ -164,11 +160,15 @@ def _poe(q, g):
         Rate of each twist per actuated joint rate: rows 0-3 the identity, row 4
         ``[0, 0, -1, -1]`` (passive: -(theta_3 + theta_4)).
     """
-    E = np.empty((5, 4, 4))
-    ws = np.empty((5, 3))
-    ps = np.empty((5, 3))
-    tmp = np.empty((4, 4))
-    th = np.empty(5)
+    # One allocation, carved into views (an allocation costs as much as a twist here).
+    buf = np.empty(80 + 15 + 15 + 20 + 16 + 5 + 3)
+    E = buf[0:80].reshape((5, 4, 4))
+    ws = buf[80:95].reshape((5, 3))
+    ps = buf[95:110].reshape((5, 3))
+    C = buf[110:130].reshape((5, 4))
+    tmp = buf[130:146].reshape((4, 4))
+    th = buf[146:151]
+    hand_home = buf[151:154]
     th[0] = q[0]
     th[1] = q[1]
     th[2] = q[2]
@@ -177,7 +177,6 @@ def _poe(q, g):
     # omega_4 through the hand point q_arm, so it stays level (Appendix B prints no such
     # axis; it is the parallelogram's distal pivot, see docs/kinematics.md).
     th[4] = -(q[2] + q[3])
-    hand_home = np.empty(3)
     for i in range(3):
         hand_home[i] = g[_Q0 + 4, i] + g[_HAND, i]  # q_arm = q5 + hand (eq. 30)
     for k in range(5):
@@ -199,7 +198,7 @@ def _poe(q, g):
             _apply(P, p_home, ps[k])
             _twist_exp(w_home, p_home, th[k], tmp)
             _mul4(P, tmp, E[k])
-    C = np.zeros((5, 4))
+    C[:] = 0.0
     for k in range(4):
         C[k, k] = 1.0
     C[4, 2] = -1.0
@@ -325,14 +324,24 @@ def arm_kinematics(q, g):
         ``dl/dq``, m/rad.
     """
     E, ws, ps, C = _poe(q, g)
-    x = np.empty(4)
-    J_e = np.zeros((4, 4))
-    hand_home = np.empty(3)
+    # The outputs and the scratch share one allocation (views into it).
+    buf = np.empty(40 + 3 + 3 + 12 + 3 + 3 + 12 + 12 + 3)
+    x = buf[0:4]
+    J_e = buf[4:20].reshape((4, 4))
+    l = buf[20:24]  # noqa: E741 (the paper's symbol)
+    J_c = buf[24:40].reshape((4, 4))
+    hand_home = buf[40:43]
+    p = buf[43:46]
+    Jp = buf[46:58].reshape((3, 4))
+    pb = buf[58:61]
+    pr = buf[61:64]
+    Jb = buf[64:76].reshape((3, 4))
+    Jr = buf[76:88].reshape((3, 4))
+    d = buf[88:91]
+    J_e[:] = 0.0
     for i in range(3):
         hand_home[i] = g[_Q0 + 4, i] + g[_HAND, i]  # q_arm = q5 + hand (eq. 30)
-    p = np.empty(3)
     _apply(E[4], hand_home, p)
-    Jp = np.empty((3, 4))
     _point_jac(ws, ps, C, 4, p, Jp)
     for i in range(3):
         x[i] = p[i]
@@ -344,13 +353,6 @@ def arm_kinematics(q, g):
     for k in range(5):
         for j in range(4):
             J_e[3, j] += ws[k, 2] * C[k, j]
-    l = np.empty(4)  # noqa: E741 (the paper's symbol)
-    J_c = np.zeros((4, 4))
-    pb = np.empty(3)
-    pr = np.empty(3)
-    Jb = np.empty((3, 4))
-    Jr = np.empty((3, 4))
-    d = np.empty(3)
     for k in range(4):
         _body_point(E, CYL_BASE_BODY[k], g[_CB0 + k], pb)
         _body_point(E, CYL_ROD_BODY[k], g[_CR0 + k], pr)
@@ -480,6 +482,26 @@ def point_jacobian(q, g, body, p_body_m):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _matvec(A, x):
+    """``A x`` for a small matrix (a loop: BLAS costs more than the arithmetic here)."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i] += A[i, j] * x[j]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _matvec_t(A, x):
+    """``A^T x`` for a small matrix."""
+    out = np.zeros(A.shape[1])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * x[i]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
 def cylinder_forces(J_e, J_c, F_r):
     """Eq. (11): cylinder forces from task forces, ``f = J_c^-T J_e^T F_r``.
 
@@ -495,13 +517,13 @@ def cylinder_forces(J_e, J_c, F_r):
     f : (4,) float64
         Cylinder forces, N, positive extending (so ``f . l_dot = F_r . x_dot``).
     """
-    return solve(J_c.T.copy(), J_e.T @ F_r)
+    return solve(J_c.T, _matvec_t(J_e, F_r))
 
 
 @numba.njit(cache=True, error_model="numpy")
 def task_forces(J_e, J_c, f):
     """Eq. (41): task forces from cylinder forces, ``F_r = J_e^-T J_c^T f``."""
-    return solve(J_e.T.copy(), J_c.T @ f)
+    return solve(J_e.T, _matvec_t(J_c, f))
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -513,7 +535,7 @@ def joint_rates(J_e, xd):
 @numba.njit(cache=True, error_model="numpy")
 def cylinder_rates(J_e, J_c, xd):
     """Appendix B velocity map (section 2.3): cylinder rates ``l_dot = J_c J_e^-1 x_dot``, m/s."""
-    return J_c @ solve(J_e, xd)
+    return _matvec(J_c, solve(J_e, xd))
 
 
 # --------------------------------------------------------------------------------------
