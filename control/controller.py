@@ -90,6 +90,14 @@ del _o, _name, _w
 assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8 and _OFF["mdot"][1] == STATE_SIZE
 
 
+def _view(name: str, shape: tuple[int, ...] | None = None) -> property:
+    """A property reading field ``name`` of ``ControllerState.vec`` (a view, no copy)."""
+    sl = slice(*_OFF[name])
+    if shape is None:
+        return property(lambda self: self.vec[sl])
+    return property(lambda self: self.vec[sl].reshape(shape))
+
+
 @dataclass(frozen=True)
 class ControllerState:
     """The controller's explicit state: one flat vector with named views.
@@ -100,26 +108,22 @@ class ControllerState:
 
     vec: np.ndarray
 
-    def _get(self, name: str) -> np.ndarray:
-        a, b = _OFF[name]
-        return self.vec[a:b]
-
-    r_hat = property(lambda self: self._get("r_hat").reshape(4, 3))
-    a_hat = property(lambda self: self._get("a_hat"))
-    leak_hat = property(lambda self: self._get("leak_hat"))
-    q = property(lambda self: self._get("q"))
-    x_hat = property(lambda self: self._get("x_hat"))
-    xd_hat = property(lambda self: self._get("xd_hat"))
-    s = property(lambda self: self._get("s"))
-    F_des = property(lambda self: self._get("F_des"))
-    dF_des = property(lambda self: self._get("dF_des"))
-    f_des = property(lambda self: self._get("f_des"))
-    f_meas = property(lambda self: self._get("f_meas"))
-    mdot = property(lambda self: self._get("mdot"))
+    r_hat = _view("r_hat", (4, 3))
+    a_hat = _view("a_hat")
+    leak_hat = _view("leak_hat")
+    q = _view("q")
+    x_hat = _view("x_hat")
+    xd_hat = _view("xd_hat")
+    s = _view("s")
+    F_des = _view("F_des")
+    dF_des = _view("dF_des")
+    f_des = _view("f_des")
+    f_meas = _view("f_meas")
+    mdot = _view("mdot")
     #: The baselines computed beside the estimator from the same samples (Fig. 10):
     #: the 50 Hz Butterworth position and the raw (unfiltered) position, (4,) each.
-    x_butterworth = property(lambda self: self._get("bw").reshape(4, 3)[:, 2])
-    x_raw = property(lambda self: self._get("x_prev"))
+    x_butterworth = property(lambda self: self.vec[_OFF["bw"][0] + 2 : _OFF["bw"][1] : 3])
+    x_raw = _view("x_prev")
 
 
 # ---------------------------------------------------------------------------- parameters
