@@ -366,12 +366,24 @@ def _offset_packed(
     total = 0.0
     for j in range(int(packed[base + 2])):
         row = base + 3 + 4 * j
-        term = packed[row] * m ** packed[row + 1]
+        term = packed[row] * _pow(m, packed[row + 1])
         b = packed[row + 2]
         if b > 0.0:
-            term /= (1.0 - ratio**b) ** packed[row + 3]
+            term /= _pow(1.0 - _pow(ratio, b), packed[row + 3])
         total += term
     return total
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pow(x: float, e: float) -> float:
+    """``x ** e`` with the fitted maps' common exponents (1, 2, 1/2) without ``pow``."""
+    if e == 1.0:
+        return x
+    if e == 2.0:
+        return x * x
+    if e == 0.5:
+        return math.sqrt(x)
+    return x**e
 
 
 @numba.njit(cache=True, error_model="numpy")
