@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 import secrets
+import signal
 import sys
 from pathlib import Path
 
@@ -59,25 +60,40 @@ def main(args: argparse.Namespace) -> int:
     upgrade(settings.database_url)
     if args.demo:
         _first_run(settings)
+    # SIGTERM (a service manager, `kill`) must stop the rig as Ctrl+C does. Its default
+    # action ends the process on the spot, and uvicorn, after its own graceful shutdown,
+    # restores the handler it found and raises the signal again: with the default one
+    # the `finally` below never ran (the loop process and its shared memory were left
+    # to the resource tracker, which warned of a leak).
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     services = build_services(settings, with_scene=not args.no_scene)
-    print("==> starting the controller (the first run compiles it: a minute or two)")
-    services.runtime.start()
-    if not _wait(lambda: services.runtime.snapshot().tick > 0, STARTUP_TIMEOUT_S):
-        print(f"pneuwrex serve: the controller did not tick within {STARTUP_TIMEOUT_S:.0f} s",
-              file=sys.stderr)
-        services.stop()
-        return 1
-    services.start()  # the runtime runs already: this starts the 3D scene
-    viewer = f" and the 3D view on http://{settings.host}:{services.scene.port}" \
-        if services.scene is not None else ""
-    where = "in a process of its own" if settings.loop_process else "in this process"
-    print(f"==> rig: {settings.rig}; controller running at 1 kHz {where}")
-    print(f"==> console on http://{settings.host}:{settings.api_port}{viewer}")
     try:
-        uvicorn.run(services.app, host=settings.host, port=settings.api_port, log_level="warning")
+        print("==> starting the controller (the first run compiles it: a minute or two)")
+        services.runtime.start()
+        if not _wait(lambda: services.runtime.snapshot().tick > 0, STARTUP_TIMEOUT_S):
+            print("pneuwrex serve: the controller did not tick within "
+                  f"{STARTUP_TIMEOUT_S:.0f} s", file=sys.stderr)
+            return 1
+        services.start()  # the runtime runs already: this starts the 3D scene
+        viewer = f" and the 3D view on http://{settings.host}:{services.scene.port}" \
+            if services.scene is not None else ""
+        where = "in a process of its own" if settings.loop_process else "in this process"
+        print(f"==> rig: {settings.rig}; controller running at 1 kHz {where}")
+        print(f"==> console on http://{settings.host}:{settings.api_port}{viewer}")
+        uvicorn.run(services.app, host=settings.host, port=settings.api_port,
+                    log_level="warning")
     finally:
         services.stop()
+        print("==> stopped: the controller is closed and the rig vented", flush=True)
     return 0
+
+
+def _exit_on_signal(signum: int, _frame: object) -> None:
+    """Turn a termination signal into ``SystemExit`` so that every ``finally`` runs.
+
+    The exit status is the shell's for a signal, 128 + its number (143 for SIGTERM).
+    """
+    raise SystemExit(128 + signum)
 
 
 def _wait(predicate, timeout_s: float) -> bool:

@@ -10,6 +10,9 @@ The runtime's clock (``time.perf_counter``) and this test's ``time.monotonic`` a
 same CLOCK_MONOTONIC on Linux, so the stored telemetry's last sample time is compared
 with the moment of the kill directly. Every wait is bounded; the start-up bound allows
 for numba compiling the controller when its cache is cold.
+
+A second test stops the server with SIGTERM, as a service manager does: it shuts down in
+order (exit status 143), and its loop process leaves no shared memory behind.
 """
 
 from __future__ import annotations
@@ -154,3 +157,45 @@ def test_sigkill_mid_session_leaves_an_interrupted_session_with_its_data(tmp_pat
         c.close()
     finally:
         _stop(proc)
+
+
+def _descendants(pid: int) -> set[int]:
+    """The processes started by ``pid`` and by those, from ``/proc``'s parent links."""
+    parents: dict[int, int] = {}
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended while we looked
+            continue
+        parents[int(stat_file.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def test_sigterm_stops_the_console_in_order_and_leaves_no_shared_memory(tmp_path) -> None:
+    port = _free_port()
+    proc = _serve(tmp_path, port, "--demo")
+    try:
+        _wait_healthy(proc, f"http://127.0.0.1:{port}")
+        # the telemetry block as the server maps it, and the processes it started
+        # (the loop process and multiprocessing's resource tracker)
+        maps = Path(f"/proc/{proc.pid}/maps").read_text()
+        blocks = set(re.findall(r"/dev/shm/(psm_\w+)", maps))
+        assert len(blocks) == 1, maps
+        helpers = _descendants(proc.pid)
+        assert len(helpers) >= 2, helpers
+        proc.send_signal(signal.SIGTERM)
+        returncode = proc.wait(timeout=30)
+        # The tracker reports leaks when its last user has gone: wait for all of them.
+        _wait(lambda: not any(Path(f"/proc/{p}").exists() for p in helpers), 15,
+              "the loop process and the resource tracker to end")
+    finally:
+        _stop(proc)
+    log = (tmp_path / "serve-0.log").read_text()
+    assert "leaked shared_memory" not in log, log
+    assert "==> stopped: the controller is closed and the rig vented" in log, log
+    assert not any((Path("/dev/shm") / name).exists() for name in blocks)
+    assert returncode == 128 + signal.SIGTERM  # ended by its handler, not by the signal
