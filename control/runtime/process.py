@@ -7,7 +7,9 @@ loop needs. :class:`ProcessRuntime` runs the :class:`control.runtime.loop.Runtim
 child process that does nothing else, and gives the service the same facade:
 
 - the telemetry ring lives in shared memory: the loop writes it, readers in the
-  service copy from it without any call into the child;
+  service copy from it without any call into the child; the block's name is unlinked
+  as soon as the child has attached it, so nothing is left in ``/dev/shm`` however the
+  processes end;
 - snapshots (30 Hz) and events are pushed by the child through a pipe and kept here;
 - commands and queries (start, stop, e-stop, parameters, learned state) go through a
   second pipe; the child applies commands at its next tick boundary, as in-process.
@@ -73,12 +75,26 @@ class ProcessRuntime:
         self._snapshot: Snapshot | None = None
         self._events: list[Event] = []
         self._closed = False
-        if not self._push.poll(start_timeout_s):
-            self.close()
+        self._unlinked = False
+        try:
+            first = self._push.recv() if self._push.poll(start_timeout_s) else None
+        except EOFError:
+            self._abandon()
+            raise RuntimeError("the controller process exited while starting (exit code "
+                               f"{self._proc.exitcode})") from None
+        except BaseException:  # interrupted while waiting (SIGTERM, Ctrl+C): leave nothing
+            self._abandon()
+            raise
+        if first is None:
+            self._abandon()
             raise RuntimeError("the controller process did not start in time")
-        kind, payload = self._push.recv()
+        # The child attaches the block before it reports anything, so the name has done
+        # its job: unlinked now, no segment outlives the two processes however they end
+        # (SIGKILL included); the mappings stay valid until both have closed them.
+        self._unlink()
+        kind, payload = first
         if kind == "error":
-            self.close()
+            self._abandon()
             raise RuntimeError(f"the controller process failed to start: {payload}")
         self._snapshot = payload
         self._receiver = threading.Thread(target=self._receive, name="loop-pushes",
@@ -151,9 +167,25 @@ class ProcessRuntime:
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join(timeout_s)
+        self._release_block()
+
+    def _abandon(self) -> None:
+        """End a child that never started serving (it cannot answer a close request)."""
+        self._closed = True
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join(5.0)
+        self._release_block()
+
+    def _unlink(self) -> None:
+        if not self._unlinked:
+            self._unlinked = True
+            self._shm.unlink()
+
+    def _release_block(self) -> None:
         self.ring = TelemetryRing(2)  # drop the views on the block before closing it
         self._shm.close()
-        self._shm.unlink()
+        self._unlink()
 
     def start(self) -> None:
         """The loop starts with the child process; kept for the facade's users."""
@@ -167,7 +199,8 @@ def _child_main(spec: dict[str, Any], shm_name: str, rpc, push) -> None:
     # thread take the GIL back quickly from the two helper threads.
     sys.setswitchinterval(0.0005)
     # The child shares the parent's resource tracker (spawn passes it on), so attaching
-    # registers nothing new; the parent owns the block and unlinks it in close().
+    # registers nothing new; the parent owns the block and unlinks its name once this
+    # child has reported (ready or error), which it does only after attaching here.
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         from control.clock import WallClock
@@ -206,10 +239,13 @@ def _child_main(spec: dict[str, Any], shm_name: str, rpc, push) -> None:
         while not stop.is_set():
             time.sleep(PUSH_PERIOD_S)
             events = runtime.events_since(seq)
-            if events:
-                seq = events[-1].seq
-                push.send(("events", events))
-            push.send(("snapshot", runtime.snapshot()))
+            try:
+                if events:
+                    seq = events[-1].seq
+                    push.send(("events", events))
+                push.send(("snapshot", runtime.snapshot()))
+            except OSError:  # the parent has gone (BrokenPipeError): the loop closes
+                return
 
     threading.Thread(target=pusher, name="pushes", daemon=True).start()
     try:

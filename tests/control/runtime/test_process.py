@@ -1,6 +1,7 @@
 """The loop in its own process: the same facade, telemetry through shared memory."""
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,8 @@ def test_process_runtime_serves_the_facade():
     rt = ProcessRuntime({"rig": "sim", "seed": 2, "timing_limits": lenient,
                          "rig_overrides": {"arm": {"table": True}}}, start_timeout_s=300)
     try:
+        # both processes have the block mapped; its name is no longer needed
+        assert not Path("/dev/shm", rt._shm.name.lstrip("/")).exists()
         # vented at start-up, the arm drops onto the table: start once it is at rest
         assert wait_for(lambda: rt.snapshot().tick > 500
                         and np.linalg.norm(rt.snapshot().xd_hat[:3]) < 0.01)
