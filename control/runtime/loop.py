@@ -179,7 +179,7 @@ class Runtime:
         self._last_tick_start = 0.0
         self._restart_estimator = False
         self.zeroing = PressureZeroing(rig.info.n_chambers, params.p_atm_pa,
-                                       self.period_s, zeroing)
+                                       self.period_s, zeroing, n_joints=rig.info.n_joints)
         self._zero_on = zeroing is not None
         #: A task asked for while the transducers are being zeroed: it starts when done.
         self._pending: TaskSpec | None = None
@@ -271,7 +271,7 @@ class Runtime:
         zeroing = self.zeroing
         if trip is None and zeroing.in_progress and self.mode is not Mode.ACTIVE:
             # the valves hold the safe state in every mode but ACTIVE: the chambers vent
-            trip = zeroing.feed(raw.p_chamber_pa)
+            trip = zeroing.feed(raw.p_chamber_pa, raw.pot_v)
             if zeroing.done:
                 reading = zeroing.correct(raw)
                 self._last_reading = reading

@@ -15,13 +15,20 @@ The procedure (one :class:`PressureZeroing` per runtime, fed one reading per tic
 2. **averaging**: the chamber readings are averaged over ``window_s``, in two halves; the
    window counts as steady when, on every channel, the two halves' means differ by less
    than ``steady_pa`` plus four standard errors of that difference (the noise taken
-   from successive differences, so that slow changes do not count as noise); a chamber
-   still venting, or a moving arm changing its volumes, fails this and the window
-   starts again);
+   from successive differences, so that slow changes do not count as noise). The joint
+   potentiometers must be steady by the same rule, with ``steady_pot_v``: an arm the
+   patient moves changes the chamber volumes, and a vented chamber whose volume changes
+   is pumped above or below atmosphere, which the zero would take for offset, while the
+   pressure rule alone misses a steady motion, which pumps both halves of the window
+   alike. A chamber still venting, or a moving arm, fails this and the window starts
+   again (a rig without joints, such as the cylinder bench, has no potentiometer to
+   check). Neither rule sees a motion symmetric about the window's middle (the hand
+   turning back half-way through it): such a window is taken as steady;
 3. the per-channel offset is the window's mean less the controller's atmospheric
    pressure ``p_atm`` (what eq. 12 takes a vented chamber to be); an offset beyond
    ``max_offset_pa`` is not applied: it is reported as a supervisor trip naming the
-   channel. With no steady window within ``timeout_s`` the zeroing trips too.
+   channel. With no steady window within ``timeout_s`` the zeroing trips too, naming
+   the chamber that was not steady, or the joint when only the arm kept moving.
 
 Once done, :meth:`PressureZeroing.correct` subtracts the offsets from every chamber
 reading before the supervisor and the controller see it. The supply transducer is not
@@ -73,8 +80,19 @@ class ZeroingSettings:
         Averaging window, s. 0.2 s (200 samples at 1 kHz) brings 0.7 kPa rms transducer
         noise down to a 50 Pa standard error, well under the offsets it removes.
     steady_pa
-        Allowed difference between the means of the window's two halves beyond four of
-        its standard errors, Pa.
+        Allowed difference between the chamber pressures' means of the window's two
+        halves beyond four of its standard errors, Pa.
+    steady_pot_v
+        The same for the joint potentiometer voltages, V. 0.05 V is 26 mrad (1.5 deg) at
+        the arm's 1.91 V/rad: a mean joint speed of about 0.26 rad/s between the halves
+        of the 0.2 s window, which on the simulated arm pumps its vented chambers by
+        some 150-300 Pa, about ``steady_pa``. Measured on the simulated arm (seeds
+        0-9): left to fall onto its stops or a table, it zeroes after 1.3-1.9 s with
+        50-240 Pa of pumping in the zero, against 0.7-1.3 s and 160-880 Pa with the
+        pressures alone; held still (``zero_transducers``) it zeroes after 0.7 s as
+        before; a patient oscillating the hand (5 cm, 1 Hz) is never steady and trips.
+        A still arm's potentiometers stay within a few mV (a few LSB of noise and the
+        slow creep of a vented arm at rest).
     max_offset_pa
         Largest offset accepted, Pa. Transducers of 0.25-1 % FS on a 700 kPa range are
         accurate to 1.75-7 kPa (``physics.md``); valve leakage can hold a vented chamber
@@ -88,11 +106,13 @@ class ZeroingSettings:
     vent_s: float = 0.5
     window_s: float = 0.2
     steady_pa: float = 300.0
+    steady_pot_v: float = 0.05
     max_offset_pa: float = 20e3
     timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("vent_s", "window_s", "steady_pa", "max_offset_pa", "timeout_s"):
+        for name in ("vent_s", "window_s", "steady_pa", "steady_pot_v", "max_offset_pa",
+                     "timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"zeroing {name} must be a finite number >= 0, got {v!r}")
@@ -118,23 +138,34 @@ class PressureZeroing:
         Loop period, s (one reading per tick).
     settings
         Timing and bounds; ``None`` disables zeroing (offsets stay zero).
+    n_joints
+        Number of joint potentiometers that must be steady too (0: none, a bench).
     """
 
     def __init__(self, n_chambers: int, p_atm_pa: float, period_s: float,
-                 settings: ZeroingSettings | None = None) -> None:
+                 settings: ZeroingSettings | None = None, n_joints: int = 0) -> None:
         self.n = int(n_chambers)
+        self.n_joints = int(n_joints)
         self.p_atm_pa = float(p_atm_pa)
         self.settings = settings
         self.offset_pa = np.zeros(self.n)  #: applied offsets (zero until DONE)
         self._n_vent = round(settings.vent_s / period_s) if settings else 0
         self._n_half = max(1, round(settings.window_s / period_s / 2)) if settings else 1
         self._n_timeout = round(settings.timeout_s / period_s) if settings else 0
-        self._p0 = np.zeros(self.n)
-        self._sum = np.zeros((2, self.n))
-        self._sumdd = np.zeros(self.n)  # squared differences of successive samples
-        self._prev = np.zeros(self.n)
-        self._d = np.zeros(self.n)
-        self._last_excess = np.zeros(self.n)  # by how much the last window was not steady
+        # The window's statistics run over the chambers (Pa) then the joints (V) alike;
+        # each channel has its own allowance.
+        m = self.n + self.n_joints
+        self._allow = np.zeros(m)
+        if settings is not None:
+            self._allow[: self.n] = settings.steady_pa
+            self._allow[self.n :] = settings.steady_pot_v
+        self._x = np.zeros(m)  # this tick's sample: pressures, then potentiometers
+        self._p0 = np.zeros(m)
+        self._sum = np.zeros((2, m))
+        self._sumdd = np.zeros(m)  # squared differences of successive samples
+        self._prev = np.zeros(m)
+        self._d = np.zeros(m)
+        self._last_excess = np.zeros(m)  # by how much the last window was not steady
         self.windows_rejected = 0  #: windows that were not steady since the last start
         self.noise_pa = np.zeros(self.n)  #: standard deviation seen in the accepted window
         self.state = ZeroState.OFF
@@ -168,11 +199,22 @@ class PressureZeroing:
         self._k = 0  # samples in the current window
         self.windows_rejected = 0
 
-    def feed(self, p_chamber_pa: np.ndarray) -> Trip | None:
+    def feed(self, p_chamber_pa: np.ndarray, pot_v: np.ndarray | None = None) -> Trip | None:
         """One raw, healthy reading taken with the valves in the safe state.
 
-        Returns a :class:`Trip` (rule ``PRESSURE_ZERO``) when zeroing fails, else None;
-        check :attr:`done` afterwards.
+        Parameters
+        ----------
+        p_chamber_pa
+            Raw chamber pressures, Pa absolute, shape ``(n_chambers,)``.
+        pot_v
+            Joint potentiometer voltages, V, shape ``(n_joints,)``; may be omitted (or
+            empty) when ``n_joints`` is 0.
+
+        Returns
+        -------
+        Trip or None
+            A :class:`Trip` (rule ``PRESSURE_ZERO``) when zeroing fails, else None; check
+            :attr:`done` afterwards.
         """
         if not self.in_progress:
             return None
@@ -182,17 +224,20 @@ class PressureZeroing:
                 return None
             self.state = ZeroState.AVERAGING
             self._k = 0
-        p = p_chamber_pa
+        x = self._x
+        x[: self.n] = p_chamber_pa
+        if self.n_joints:
+            x[self.n :] = pot_v
         if self._k == 0:
-            self._p0[:] = p
-            self._prev[:] = p
+            self._p0[:] = x
+            self._prev[:] = x
             self._sum[:] = 0.0
             self._sumdd[:] = 0.0
-        np.subtract(p, self._p0, out=self._d)
+        np.subtract(x, self._p0, out=self._d)
         self._sum[0 if self._k < self._n_half else 1] += self._d
-        np.subtract(p, self._prev, out=self._d)
+        np.subtract(x, self._prev, out=self._d)
         self._sumdd += self._d * self._d
-        self._prev[:] = p
+        self._prev[:] = x
         self._k += 1
         if self._k < 2 * self._n_half:
             if self._ticks > self._n_timeout:
@@ -207,12 +252,12 @@ class PressureZeroing:
         m1 = self._sum[0] / nh
         m2 = self._sum[1] / nh
         mean_d = (m1 + m2) / 2.0
-        # The transducer noise from successive differences, E[(p_k - p_k-1)^2] = 2 sd^2 for
+        # Each sensor's noise from successive differences, E[(x_k - x_k-1)^2] = 2 sd^2 for
         # white noise: a drift, a step or a slow oscillation (an arm moving) hardly enters
         # it, so it cannot widen the tolerance that is meant to catch them.
         sd = np.sqrt(self._sumdd / (2.0 * max(n - 1, 1)))
         drift = np.abs(m2 - m1)
-        tol = s.steady_pa + 4.0 * sd * math.sqrt(2.0 / nh)
+        tol = self._allow + 4.0 * sd * math.sqrt(2.0 / nh)
         self._k = 0
         if np.any(drift > tol):
             self.windows_rejected += 1
@@ -220,7 +265,7 @@ class PressureZeroing:
             if self._ticks > self._n_timeout:
                 return self._not_steady(drift - tol)
             return None
-        offset = self._p0 + mean_d - self.p_atm_pa
+        offset = (self._p0 + mean_d)[: self.n] - self.p_atm_pa
         worst = int(np.argmax(np.abs(offset)))
         if abs(offset[worst]) > s.max_offset_pa:
             self.state = ZeroState.FAILED
@@ -231,7 +276,7 @@ class PressureZeroing:
                         {"channel": worst, "offset_pa": offset.tolist(),
                          "limit_pa": s.max_offset_pa})
         self.offset_pa[:] = offset
-        self.noise_pa[:] = sd
+        self.noise_pa[:] = sd[: self.n]
         self.state = ZeroState.DONE
         return None
 
@@ -240,12 +285,19 @@ class PressureZeroing:
         s = self.settings
         if excess is None:  # timed out inside a window: the last rejected one's excess
             excess = self._last_excess
-        worst = int(np.argmax(excess))
+        data = {"timeout_s": s.timeout_s, "windows_rejected": self.windows_rejected}
+        chambers, joints = excess[: self.n], excess[self.n :]
+        if joints.size and np.max(chambers) <= 0.0 < np.max(joints):  # only the arm moved
+            worst = int(np.argmax(joints))
+            what = f"joint {worst} potentiometer (the arm moved)"
+            data["joint"] = worst
+        else:  # a chamber failed (or no window was judged yet)
+            worst = int(np.argmax(chambers))
+            what = _channel_name(worst)
+            data["channel"] = worst
         return Trip(Rule.PRESSURE_ZERO,
-                    f"pressure zeroing: {_channel_name(worst)} not steady after "
-                    f"{s.timeout_s:g} s vented",
-                    {"channel": worst, "timeout_s": s.timeout_s,
-                     "windows_rejected": self.windows_rejected})
+                    f"pressure zeroing: {what} not steady after {s.timeout_s:g} s vented",
+                    data)
 
     def correct(self, reading: Reading) -> Reading:
         """``reading`` with the offsets taken off its chamber pressures (a new Reading;

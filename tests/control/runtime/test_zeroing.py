@@ -33,6 +33,23 @@ class OffsetRig(MockRig):
         return Reading(r.seq, r.t_s, r.pot_v, r.accel_v, p, r.p_supply_pa)
 
 
+@dataclass
+class MovingArmRig(OffsetRig):
+    """The offset mock rig whose potentiometers ramp, V/s, until ``still_from_s``.
+
+    The mock's chamber pressures stay at atmosphere while the arm moves (it pumps
+    nothing): only the potentiometers can tell that the arm is moving.
+    """
+
+    pot_rate_v_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    still_from_s: float = 0.0
+
+    def read(self) -> Reading:
+        r = super().read()
+        pot = r.pot_v + self.pot_rate_v_s * min(r.t_s, self.still_from_s)
+        return Reading(r.seq, r.t_s, pot, r.accel_v, r.p_chamber_pa, r.p_supply_pa)
+
+
 def mock_runtime(rig: MockRig | None = None, zeroing: ZeroingSettings | None = FAST):
     rig = rig or OffsetRig()
     rig.pot_v = geo.POT_V0 + geo.POT_V_PER_RAD * np.asarray(geo.Q_WORK, float)
@@ -181,6 +198,88 @@ def test_zeroing_off_passes_readings_unchanged_and_starts_at_once():
     rt.start_task(TaskSpec("hold"))
     rt.tick()
     assert rt.mode is Mode.ACTIVE and rt.snapshot().zeroing == "off"
+
+
+def _time_to_zero(rt: Runtime, limit_s: float) -> float:
+    """Tick until the zeroing is done (or failed); the runtime's time then, s."""
+    for _ in range(round(limit_s / rt.period_s)):
+        if not rt.zeroing.in_progress:
+            break
+        rt.tick()
+    return rt.clock.now()
+
+
+#: The runtime's default zeroing (0.5 s vented, 0.2 s window, 0.05 V on the pots).
+DEFAULT = ZeroingSettings()
+
+
+def test_a_moving_arm_keeps_the_zeroing_from_finishing_until_it_stops():
+    # Joint 1 turning at 0.5 rad/s: 0.095 V between the window's half means, > 0.05 V.
+    rate = np.array([0.0, 0.5 * geo.POT_V_PER_RAD, 0.0, 0.0])
+    offsets = np.array([1500.0, -800.0, 0.0, 4000.0, -2500.0, 300.0, 7000.0, -6500.0])
+    rig = MovingArmRig(offset_pa=offsets, pot_rate_v_s=rate, still_from_s=1.5)
+    rt, _ = mock_runtime(rig, zeroing=DEFAULT)
+    rt.start_task(TaskSpec("hold"))
+    rt.run_for(1.45)
+    assert rt.zeroing.state is ZeroState.AVERAGING and not rt.zeroing.done
+    assert rt.zeroing.windows_rejected == 4  # every window since venting ended at 0.5 s
+    assert rt.mode is Mode.INACTIVE and rt.snapshot().task_pending == "hold"
+    t_done = _time_to_zero(rt, 1.0)
+    assert rt.zeroing.state is ZeroState.DONE
+    # the first window that starts after the arm has stopped is steady
+    assert 1.5 < t_done <= 1.5 + 2 * DEFAULT.window_s + 0.002
+    assert np.allclose(rt.zeroing.offset_pa, offsets, atol=1e-6)
+    rt.tick()
+    assert rt.mode is Mode.ACTIVE and rt.snapshot().task == "hold"
+
+
+def test_a_still_arm_zeroes_after_the_first_window_as_before():
+    rig = MovingArmRig(offset_pa=np.full(8, 2000.0))
+    rt, _ = mock_runtime(rig, zeroing=DEFAULT)
+    t_done = _time_to_zero(rt, 2.0)
+    assert rt.zeroing.state is ZeroState.DONE and rt.zeroing.windows_rejected == 0
+    assert t_done == pytest.approx(DEFAULT.vent_s + DEFAULT.window_s, abs=0.002)
+    assert np.allclose(rt.zeroing.offset_pa, 2000.0, atol=1e-6)
+
+
+def test_a_slowly_creeping_arm_is_steady_enough():
+    # 0.1 rad/s is 0.019 V between the half means: under 0.05 V, the window is taken
+    rate = np.array([0.1 * geo.POT_V_PER_RAD, 0.0, 0.0, 0.0])
+    rt, _ = mock_runtime(MovingArmRig(pot_rate_v_s=rate, still_from_s=10.0), zeroing=DEFAULT)
+    t_done = _time_to_zero(rt, 2.0)
+    assert rt.zeroing.state is ZeroState.DONE and rt.zeroing.windows_rejected == 0
+    assert t_done == pytest.approx(DEFAULT.vent_s + DEFAULT.window_s, abs=0.002)
+
+
+def test_an_arm_that_never_stops_trips_naming_the_joint():
+    # FAST's 0.04 s window: 4 V/s is 0.08 V between the half means
+    rate = np.array([0.0, 0.0, -4.0, 0.0])
+    rt, _ = mock_runtime(MovingArmRig(pot_rate_v_s=rate, still_from_s=10.0))
+    rt.run_for(0.6)
+    assert rt.mode is Mode.FAULT and rt.last_trip.rule is Rule.PRESSURE_ZERO
+    assert "joint 2 potentiometer" in rt.last_trip.message
+    assert "not steady" in rt.last_trip.message
+    trip = [e for e in rt.events_since(0) if e.kind == "trip"][-1]
+    assert trip.data["joint"] == 2 and "channel" not in trip.data
+
+
+def test_an_oscillating_patient_keeps_the_simulated_arm_from_zeroing():
+    def zero(effort: str, settings: ZeroingSettings) -> Runtime:
+        rt, _ = build_sim_runtime(seed=5, zeroing=settings, rig_overrides={
+            "patient": {"attached": True, "effort": effort}})
+        _time_to_zero(rt, 4.0)
+        return rt
+
+    settings = ZeroingSettings(timeout_s=3.0)
+    rt = zero("oscillate", settings)
+    assert rt.zeroing.state is ZeroState.FAILED and rt.zeroing.windows_rejected > 10
+    assert rt.last_trip.rule is Rule.PRESSURE_ZERO
+    # the pressures alone took a window of the moving arm as steady
+    rt = zero("oscillate", ZeroingSettings(timeout_s=3.0, steady_pot_v=1e9))
+    assert rt.zeroing.state is ZeroState.DONE
+    # the same arm with the patient relaxed comes to rest and zeroes
+    rt = zero("relaxed", settings)
+    assert rt.zeroing.state is ZeroState.DONE
 
 
 def _zeroed_bench(overrides: dict) -> tuple[Runtime, object]:
