@@ -111,14 +111,22 @@ def filterpy_comparison(n: int) -> dict[str, object]:
     }
 
 
-def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"min": float(np.min(values)), "median": float(np.median(values)),
+            "max": float(np.max(values))}
+
+
+def realtime_factor(seconds: float = 10.0, blocks: int = 5) -> dict[str, object]:
     """The simulated rig plus the whole controller step on one core, simulated clock.
 
     Exactly the issue's figure: read, step, write in a plain loop, the arm tracking a
     1 Hz sine so the plant relinearizes as it moves; the runtime's own bookkeeping
     (telemetry, snapshots, supervisor) is measured separately as ``runtime_factor``.
-    ``tick_parts_us`` splits a tick into the rig's read (plant and sensors), making the
-    reference, the controller step and the write, from a second, shorter timed run.
+    Each is timed over ``blocks`` equal blocks of ``seconds`` in all and reported as the
+    median block with the min and max beside it (a shared machine loses the CPU for
+    milliseconds at a time, which one long block hides in its mean). ``tick_parts_us``
+    splits a tick into the rig's read (plant and sensors), making the reference, the
+    controller step and the write, from a further timed run.
     """
     from control import controller as ctl
     from control.compose import build_sim_runtime, zero_transducers
@@ -155,30 +163,38 @@ def realtime_factor(seconds: float = 10.0) -> dict[str, float]:
             if timed:
                 parts[:] += (t1 - t0, t2 - t1, t3 - t2, clk() - t3)
 
+    def block_walls(advance: Callable[[int], None]) -> list[float]:
+        n = int(seconds / blocks / dt)
+        walls = []
+        for _ in range(blocks):
+            t0 = time.perf_counter()
+            advance(n)
+            walls.append(time.perf_counter() - t0)
+        return walls
+
     run(200)  # load compiled code
-    n = int(seconds / dt)
-    t0 = time.perf_counter()
-    run(n)
-    wall = time.perf_counter() - t0
-    run(n // 4, timed=True)  # where the time goes (the clock calls cost a little)
-    per_tick_us = parts / (n // 4) / 1e3
+    walls = block_walls(run)
+    n_parts = int(seconds / dt) // 4
+    run(n_parts, timed=True)  # where the time goes (the clock calls cost a little)
+    per_tick_us = parts / n_parts / 1e3
     # the same with the whole runtime around it
     runtime2, rig2 = build_sim_runtime(seed=1)
     zero_transducers(runtime2, rig2)
     runtime2.start_task(TaskSpec("position_sine", {"amplitude_m": 0.025, "frequency_hz": 1.0}))
     runtime2.run_for(0.5)
-    t1 = time.perf_counter()
-    runtime2.run_for(seconds)
-    wall_rt = time.perf_counter() - t1
+    walls_rt = block_walls(lambda n: runtime2.run_for(n * dt))
+    block_s = seconds / blocks
+    factors = [block_s / w for w in walls]
     return {
         "simulated_s": seconds,
-        "wall_s": wall,
-        "realtime_factor": seconds / wall,
-        "tick_us": 1e6 * wall / n,
+        "blocks": blocks,
+        "realtime_factor": float(np.median(factors)),
+        "realtime_factor_spread": _spread(factors),
+        "tick_us": _spread([1e6 * w / (block_s / dt) for w in walls]),
         "tick_parts_us": dict(zip(("rig_read", "reference", "controller_step", "rig_write"),
                                   map(float, per_tick_us), strict=True)),
-        "runtime_wall_s": wall_rt,
-        "runtime_factor": seconds / wall_rt,
+        "runtime_factor": float(np.median([block_s / w for w in walls_rt])),
+        "runtime_factor_spread": _spread([block_s / w for w in walls_rt]),
     }
 
 
