@@ -79,6 +79,7 @@ class SimRigBase:
         self.dt_sub_s = ic.dt_sub_s
         self._max_sub = max(1, round(ic.max_catchup_s / ic.dt_sub_s))
         self.leak_scale = self.config.rig.leak_scale
+        self.supply_on = True
         self.p_supply_pa = self.config.rig.supply_kpa * 1e3 + P_ATM_PA
 
     # ------------------------------------------------------------------ lifecycle
@@ -155,6 +156,22 @@ class SimRigBase:
         if not (k >= 0.0 and math.isfinite(k)):
             raise ValueError(f"leak scale must be a finite number >= 0, got {k!r}")
         self.leak_scale = float(k)
+
+    def set_supply(self, on: bool) -> None:
+        """Open or shut the supply from now on (a 3/2 shut-off valve ahead of the valves).
+
+        Shut, the valve vents the line downstream of it, so the valves' supply ports see
+        atmosphere (the simulation drops it at once: a short line vents in milliseconds)
+        and the supply transducer reads atmosphere plus its offset. Opening restores the
+        configured supply. The way to zero the chamber transducers exactly
+        (:mod:`control.runtime.zeroing`): with the supply shut, no valve leakage holds a
+        vented chamber above atmosphere.
+        """
+        if self._t0 is not None and self._state is not RigState.UNCONFIGURED:
+            self._catch_up()  # the old supply held until now
+        self.supply_on = bool(on)
+        self.p_supply_pa = (self.config.rig.supply_kpa * 1e3 + P_ATM_PA if self.supply_on
+                            else self.config.gas.p_atm_pa)
 
     def _leak_mult(self) -> float:
         """Current leakage multiplier: scale times wear since the start."""

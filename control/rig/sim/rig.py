@@ -47,7 +47,7 @@ class SimRig(SimRigBase):
     Notes
     -----
     Sim-only extras: :meth:`true_state`, :attr:`patient`, :meth:`push`,
-    :meth:`set_leak_scale`, :meth:`set_state`, :meth:`energy`, :meth:`advance`.
+    :meth:`set_leak_scale`, :meth:`set_supply`, :meth:`set_state`, :meth:`energy`, :meth:`advance`.
     """
 
     def __init__(self, clock: Clock, config: SimConfig | None = None, seed: int = 0) -> None:
@@ -222,6 +222,10 @@ class SimRig(SimRigBase):
     def patient_geometry(self) -> dict[str, float]:
         """The patient's kinematic parameters for the controller (ua and v, m)."""
         return {"upper_arm_length_m": self.geometry.ua_m, "shoulder_offset_m": self.geometry.v_m}
+
+    def set_supply(self, on: bool) -> None:
+        super().set_supply(on)
+        self._scal[mech.SC_P_SUP] = self.p_supply_pa
 
     def jig_pot_readings(self, q_rad: np.ndarray, samples: int = 200) -> np.ndarray:
         """Mean potentiometer volts with the arm held in a jig at ``q_rad`` ((K, 4) rad).
