@@ -79,7 +79,7 @@ def build_sim_runtime(
     return runtime, rig
 
 
-def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
+def zero_transducers(runtime: Runtime, rig=None, shut_supply: bool = True) -> dict[str, Any]:
     """Tick the vented rig in this thread until the runtime has zeroed its transducers.
 
     The runtime zeroes them by itself when the rig comes up (and a task asked for
@@ -92,12 +92,19 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
     hand is held at its start pose meanwhile by its own static support wrench (a
     therapist holding the arm; the simulated patient's ``static_support_wrench``), let go
     when zeroing is done.
+
+    With ``shut_supply`` and a simulated ``rig``, the supply is shut while the zero is
+    taken and opened again afterwards, the procedure that makes the zero exact
+    (:mod:`control.runtime.zeroing`); a real rig's operator closes its shut-off valve.
     """
     z = runtime.zeroing
     t0 = runtime.clock.now()
     if z.settings is None:
         return {"zeroing": z.state.value}
     hold = rig is not None and rig.info.kind == "arm" and hasattr(rig, "patient")
+    shut = shut_supply and hasattr(rig, "set_supply") and not z.done
+    if shut:
+        rig.set_supply(False)
     if hold:
         # The patient rests meanwhile: an arm moved while the chambers vent pumps them,
         # and the zero would take that pressure for offset.
@@ -112,11 +119,15 @@ def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
     if hold:
         rig.push(np.zeros(4), 0.0)
         rig.patient.effort = effort
+    if shut:
+        rig.set_supply(True)
+        runtime.tick()  # one reading with the supply open, so a task may start
     n = runtime.rig.info.n_chambers
     out: dict[str, Any] = {
         "zeroing": z.state.value,
         "zeroing_s": float(runtime.clock.now() - t0),
         "p_offset_pa": [float(v) for v in z.offset_pa],
+        "supply_shut": z.supply_shut,
     }
     sensors = getattr(rig, "_p_sensors", None)
     if sensors is not None:  # the simulated rig's truth

@@ -346,6 +346,8 @@ class RuntimeStatus(BaseModel):
     zeroing: str = "off"
     #: A task that waits for the zeroing to finish (its kind), else None.
     task_pending: str | None = None
+    #: The zero was taken with the supply shut, so no valve leakage is in it.
+    zeroing_supply_shut: bool = False
 
 
 class Health(BaseModel):

@@ -111,6 +111,8 @@ class Snapshot:
     p_offset_pa: np.ndarray | None = None
     #: A task asked for before zeroing finished, waiting for it (its kind), else None.
     task_pending: str | None = None
+    #: The zero was taken with the supply shut (exact: no leakage held the chambers up).
+    zeroing_supply_shut: bool = False
 
 
 @dataclass(frozen=True, slots=True)

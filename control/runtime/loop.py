@@ -37,7 +37,12 @@ from control.runtime.api import Event, LoopStats, Mode, Snapshot, TaskSpec, json
 from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
 from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
 from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
-from control.runtime.zeroing import PressureZeroing, ZeroingSettings, ZeroState
+from control.runtime.zeroing import (
+    SUPPLY_SHUT_GAUGE_PA,
+    PressureZeroing,
+    ZeroingSettings,
+    ZeroState,
+)
 
 __all__ = ["Runtime"]
 
@@ -271,12 +276,13 @@ class Runtime:
         zeroing = self.zeroing
         if trip is None and zeroing.in_progress and self.mode is not Mode.ACTIVE:
             # the valves hold the safe state in every mode but ACTIVE: the chambers vent
-            trip = zeroing.feed(raw.p_chamber_pa, raw.pot_v)
+            trip = zeroing.feed(raw.p_chamber_pa, raw.pot_v, raw.p_supply_pa)
             if zeroing.done:
                 reading = zeroing.correct(raw)
                 self._last_reading = reading
                 # with the supply on, valve leakage holds a vented chamber a little above
                 # atmosphere and that excess is read as offset: record the supply
+                # (status() says whether it was shut, which makes the zero exact)
                 self._emit("zeroed", {**zeroing.status(), "p_supply_pa": raw.p_supply_pa})
                 self._publish()
 
@@ -394,6 +400,10 @@ class Runtime:
                                         "zeroing": self.zeroing.state.value})
             self._publish()
             return
+        shut = self._supply_shut()
+        if shut:
+            self._emit("refused", {"command": "start", "reason": shut})
+            return
         assert self.state is not None or self._last_reading is None
         x_hat = self.state.x_hat if self.state is not None else self.params.origin
         task.start(self._t_next or 0.0, x_hat)
@@ -478,7 +488,21 @@ class Runtime:
 
     # ------------------------------------------------------------------ facade
     def start_task(self, task: TaskSpec) -> None:
+        shut = self._supply_shut()
+        if shut:  # refused at once, so the caller hears why (the tick checks it again)
+            raise ValueError(shut)
         self._mailbox.append(("start", task))
+
+    def _supply_shut(self) -> str | None:
+        """Why no task may start while the newest reading's supply is shut, else None.
+
+        A supply left shut (after an exact zero, say) leaves no valve anything to push.
+        """
+        r = self._last_reading
+        if r is None or r.p_supply_pa >= self.params.p_atm_pa + SUPPLY_SHUT_GAUGE_PA:
+            return None
+        gauge_kpa = (r.p_supply_pa - self.params.p_atm_pa) / 1e3
+        return f"the supply reads {gauge_kpa:.0f} kPa gauge: open the supply first"
 
     def stop_task(self) -> None:
         self._mailbox.append(("stop", None))
@@ -571,6 +595,7 @@ class Runtime:
             zeroing=self.zeroing.state.value,
             p_offset_pa=self.zeroing.offset_pa.copy(),
             task_pending=self._pending.kind if self._pending is not None else None,
+            zeroing_supply_shut=self.zeroing.supply_shut,
         )
         self._snapshot = snap
 

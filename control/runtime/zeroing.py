@@ -31,14 +31,19 @@ The procedure (one :class:`PressureZeroing` per runtime, fed one reading per tic
    the chamber that was not steady, or the joint when only the arm kept moving.
 
 Once done, :meth:`PressureZeroing.correct` subtracts the offsets from every chamber
-reading before the supervisor and the controller see it. The supply transducer is not
-zeroed: nothing vents it.
+reading before the supervisor and the controller see it.
 
-What zeroing cannot remove: with supply pressure on, each valve's supply-side leakage
-holds a vented chamber a little above atmosphere (a few kPa on the simulated rig, see
-``docs/simulated-rig.md``); that excess is read as part of the offset, so after zeroing a
-chamber reads that much *below* its true pressure. Zeroing with the supply shut off
-removes it; the runtime cannot shut the supply and does not try to guess it.
+With the supply on, each valve's supply-side leakage holds a vented chamber a little
+above atmosphere (1-2 kPa on the simulated rig, growing about with the square of the
+leakage, see ``docs/simulated-rig.md``); that excess is read as part of the offset, so
+after such a zero a chamber reads that much *below* its true pressure. With the supply
+shut (a shut-off valve ahead of the servovalves, closed by the operator), nothing holds
+the chambers above atmosphere and the zero is exact. The runtime cannot shut the supply,
+but it sees it: when the supply transducer read below ``p_atm + SUPPLY_SHUT_GAUGE_PA``
+throughout the accepted window, the zero is marked ``supply_shut`` and the supply
+transducer, vented too, is zeroed with the chambers (otherwise its offset is kept from
+the last such zero, zero at first). A task is not started while the supply is shut
+(:class:`control.runtime.loop.Runtime` refuses it, naming the supply).
 """
 
 from __future__ import annotations
@@ -52,7 +57,12 @@ import numpy as np
 from control.rig.base import Reading
 from control.runtime.supervisor import Rule, Trip
 
-__all__ = ["PressureZeroing", "ZeroState", "ZeroingSettings"]
+__all__ = ["SUPPLY_SHUT_GAUGE_PA", "PressureZeroing", "ZeroState", "ZeroingSettings"]
+
+#: A supply transducer reading less than this above atmosphere means the supply is shut,
+#: Pa. Far below any working supply (the paper's 690 kPa) and far above the
+#: transducer's own error (1.75-7 kPa, physics.md).
+SUPPLY_SHUT_GAUGE_PA = 50e3
 
 
 class ZeroState(enum.Enum):
@@ -149,6 +159,10 @@ class PressureZeroing:
         self.p_atm_pa = float(p_atm_pa)
         self.settings = settings
         self.offset_pa = np.zeros(self.n)  #: applied offsets (zero until DONE)
+        #: Offset of the supply transducer, Pa: found only by a zero with the supply shut.
+        self.supply_offset_pa = 0.0
+        #: The last accepted zero was taken with the supply shut (an exact zero).
+        self.supply_shut = False
         self._n_vent = round(settings.vent_s / period_s) if settings else 0
         self._n_half = max(1, round(settings.window_s / period_s / 2)) if settings else 1
         self._n_timeout = round(settings.timeout_s / period_s) if settings else 0
@@ -197,9 +211,12 @@ class PressureZeroing:
         self.state = ZeroState.VENTING
         self._ticks = 0  # ticks vented since the start
         self._k = 0  # samples in the current window
+        self._sup_sum = 0.0  # the supply transducer over the window: sum and largest
+        self._sup_max = -math.inf
         self.windows_rejected = 0
 
-    def feed(self, p_chamber_pa: np.ndarray, pot_v: np.ndarray | None = None) -> Trip | None:
+    def feed(self, p_chamber_pa: np.ndarray, pot_v: np.ndarray | None = None,
+             p_supply_pa: float = math.inf) -> Trip | None:
         """One raw, healthy reading taken with the valves in the safe state.
 
         Parameters
@@ -209,6 +226,8 @@ class PressureZeroing:
         pot_v
             Joint potentiometer voltages, V, shape ``(n_joints,)``; may be omitted (or
             empty) when ``n_joints`` is 0.
+        p_supply_pa
+            Raw supply transducer reading, Pa absolute (omitted: taken as on).
 
         Returns
         -------
@@ -233,6 +252,10 @@ class PressureZeroing:
             self._prev[:] = x
             self._sum[:] = 0.0
             self._sumdd[:] = 0.0
+            self._sup_sum = 0.0
+            self._sup_max = -math.inf
+        self._sup_sum += p_supply_pa
+        self._sup_max = max(self._sup_max, p_supply_pa)
         np.subtract(x, self._p0, out=self._d)
         self._sum[0 if self._k < self._n_half else 1] += self._d
         np.subtract(x, self._prev, out=self._d)
@@ -266,16 +289,24 @@ class PressureZeroing:
                 return self._not_steady(drift - tol)
             return None
         offset = (self._p0 + mean_d)[: self.n] - self.p_atm_pa
+        shut = self._sup_max < self.p_atm_pa + SUPPLY_SHUT_GAUGE_PA
+        sup_offset = self._sup_sum / n - self.p_atm_pa if shut else self.supply_offset_pa
         worst = int(np.argmax(np.abs(offset)))
-        if abs(offset[worst]) > s.max_offset_pa:
+        if abs(offset[worst]) > s.max_offset_pa or abs(sup_offset) > s.max_offset_pa:
             self.state = ZeroState.FAILED
+            what, value = ((_channel_name(worst), offset[worst])
+                           if abs(offset[worst]) > s.max_offset_pa
+                           else ("the supply transducer", sup_offset))
+            advice = "" if shut else "; shut the supply and zero again to tell leakage apart"
             return Trip(Rule.PRESSURE_ZERO,
-                        f"pressure zeroing: {_channel_name(worst)} reads "
-                        f"{offset[worst] / 1e3:+.1f} kPa from atmosphere while vented "
-                        f"(limit {s.max_offset_pa / 1e3:g} kPa)",
+                        f"pressure zeroing: {what} reads {value / 1e3:+.1f} kPa from "
+                        f"atmosphere while vented (limit {s.max_offset_pa / 1e3:g} kPa)"
+                        f"{advice}",
                         {"channel": worst, "offset_pa": offset.tolist(),
-                         "limit_pa": s.max_offset_pa})
+                         "limit_pa": s.max_offset_pa, "supply_shut": shut})
         self.offset_pa[:] = offset
+        self.supply_offset_pa = float(sup_offset)
+        self.supply_shut = bool(shut)
         self.noise_pa[:] = sd[: self.n]
         self.state = ZeroState.DONE
         return None
@@ -300,13 +331,15 @@ class PressureZeroing:
                     data)
 
     def correct(self, reading: Reading) -> Reading:
-        """``reading`` with the offsets taken off its chamber pressures (a new Reading;
+        """``reading`` with the offsets taken off its pressures (a new Reading;
         the rig's own arrays are never changed: a rig may hand the same one back)."""
         r = reading
         return Reading(r.seq, r.t_s, r.pot_v, r.accel_v, r.p_chamber_pa - self.offset_pa,
-                       r.p_supply_pa, r.force_n, r.flow_slpm, r.fault)
+                       r.p_supply_pa - self.supply_offset_pa, r.force_n, r.flow_slpm,
+                       r.fault)
 
     def status(self) -> dict:
         """Plain JSON for events: the state, the offsets and the window's noise, Pa."""
         return {"state": self.state.value, "offset_pa": self.offset_pa.tolist(),
-                "noise_pa": self.noise_pa.tolist(), "windows_rejected": self.windows_rejected}
+                "noise_pa": self.noise_pa.tolist(), "windows_rejected": self.windows_rejected,
+                "supply_shut": self.supply_shut, "supply_offset_pa": self.supply_offset_pa}

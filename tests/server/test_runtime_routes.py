@@ -210,6 +210,7 @@ def test_websocket_stream(live: World) -> None:
         "alarms_active",
         "zeroing",
         "task_pending",
+        "zeroing_supply_shut",
         "p_offset_kpa",
     }
     assert m["mode"] == "inactive" and m["t_s"] == pytest.approx(rt.t_s)

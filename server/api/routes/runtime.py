@@ -79,6 +79,7 @@ def snapshot_message(snap: Snapshot, session_id: int | None, alarms_active: int)
         "game": snap.game,
         "zeroing": snap.zeroing,
         "task_pending": snap.task_pending,
+        "zeroing_supply_shut": snap.zeroing_supply_shut,
         "p_offset_kpa": None if snap.p_offset_pa is None
         else [float(p) / 1000.0 for p in snap.p_offset_pa],
         "alarms_active": alarms_active,
@@ -115,6 +116,7 @@ def runtime_status(runtime: RuntimeFacade, live: Any, settings: Any) -> dict[str
         "rig": settings.rig,
         "zeroing": snap.zeroing,
         "task_pending": snap.task_pending,
+        "zeroing_supply_shut": snap.zeroing_supply_shut,
     }
 
 

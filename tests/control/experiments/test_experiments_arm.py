@@ -30,7 +30,7 @@ def test_fig10_kalman_less_noisy_and_less_delayed_than_butterworth():
     assert k["velocity_lag_ms"] < b["velocity_lag_ms"]
 
 
-@pytest.mark.xfail(reason="measured effort ratio 0.88 (303 vs 343 V/s in the full run)",
+@pytest.mark.xfail(reason="measured effort ratio 0.88 (301 vs 341 V/s in the full run)",
                    strict=True)
 def test_fig11_kalman_effort_at_most_half_of_butterworth():
     base = {"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 1.0},

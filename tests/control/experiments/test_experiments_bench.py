@@ -32,7 +32,7 @@ def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
 @pytest.mark.parametrize(
     "f_hz",
     [1.0, 4.0, 10.0, pytest.param(20.0, marks=pytest.mark.xfail(
-        reason="measured amplitude ratio 0.78 (lag 27 deg) at 20 Hz", strict=True))],
+        reason="measured amplitude ratio 0.75 (lag 28 deg) at 20 Hz", strict=True))],
 )
 def test_fig13_force_tracked_within_the_paper_bounds(f_hz):
     m = _force_sine(f_hz, True, seconds=max(1.0, min(2.0, 30.0 / f_hz)))
@@ -56,9 +56,6 @@ def test_leakage_adaptation_removes_the_bias_the_controller_sees():
     assert off["leak_estimates_kg_s"] == [0.0, 0.0]
 
 
-@pytest.mark.xfail(reason="0.76 N left on the true rod force: valve leakage holds the vented "
-                   "chambers 1.4-1.7 kPa above atmosphere, and zeroing reads that as "
-                   "transducer offset", strict=True)
 def test_leakage_adaptation_true_force_error_at_most_half_a_newton():
     assert _hold(True)["mean_force_error_n"] <= 0.5
 
@@ -69,6 +66,6 @@ def test_without_leakage_adaptation_a_true_force_bias_remains():
     on, off = _hold(True), _hold(False)
     assert off["mean_force_error_n"] > 0.5
     assert off["mean_force_error_n"] > 2 * on["mean_force_error_n"]
-    # the runtime zeroed the transducers first; what is left is the vented excess (> 0)
-    assert on["zeroing"] == "done"
-    assert all(0.0 < r < 5e3 for r in on["p_offset_residual_pa"])
+    # the runtime zeroed the transducers first, with the supply shut: to the noise
+    assert on["zeroing"] == "done" and on["supply_shut"]
+    assert all(abs(r) < 300.0 for r in on["p_offset_residual_pa"])

@@ -82,7 +82,8 @@ def test_a_vented_mock_rig_zeroes_its_offsets_and_every_reading_is_corrected():
     assert np.allclose(snap.p_chamber_pa, P_ATM_PA, atol=1e-6)  # a vented chamber: p_atm
     zeroed = [e for e in rt.events_since(0) if e.kind == "zeroed"]
     assert len(zeroed) == 1 and np.allclose(zeroed[0].data["offset_pa"], offsets)
-    # the supply transducer is not zeroed
+    # with the supply on, the supply transducer is not zeroed
+    assert not rt.zeroing.supply_shut and rt.zeroing.supply_offset_pa == 0.0
     assert rt._last_reading.p_supply_pa == rig.read().p_supply_pa
     # the controller and the telemetry see the corrected pressures with the valves driven
     rt.start_task(TaskSpec("hold"))
@@ -282,8 +283,9 @@ def test_an_oscillating_patient_keeps_the_simulated_arm_from_zeroing():
     assert rt.zeroing.state is ZeroState.DONE
 
 
-def _zeroed_bench(overrides: dict) -> tuple[Runtime, object]:
+def _zeroed_bench(overrides: dict, supply_on: bool = True) -> tuple[Runtime, object]:
     rt, rig = build_sim_runtime(seed=3, kind="cylinder", rig_overrides=overrides)
+    rig.set_supply(supply_on)
     rt.run_for(0.0)
     for _ in range(3000):
         if rt.zeroing.done:
@@ -344,3 +346,68 @@ def test_the_simulated_patient_rests_while_the_arm_is_zeroed():
     # the oscillating patient would have moved the hand by centimetres (5 cm, 1 Hz)
     assert np.linalg.norm(hands["oscillate"] - hands["relaxed"]) < 1e-3
     assert np.abs(zeros["oscillate"] - zeros["relaxed"]).max() < 300.0
+
+
+def test_with_the_supply_shut_the_zero_is_exact_despite_leakage():
+    # Shut, no valve leakage holds a chamber above atmosphere: the zero is the offset,
+    # and the vented supply transducer is zeroed too.
+    rt, rig = _zeroed_bench({}, supply_on=False)
+    truth = rig._p_sensors.offset_pa
+    assert rt.zeroing.supply_shut
+    assert np.allclose(rt.zeroing.offset_pa, truth[:2], atol=200.0)
+    assert abs(rt.zeroing.supply_offset_pa - truth[2]) < 200.0
+    zeroed = [e for e in rt.events_since(0) if e.kind == "zeroed"][-1]
+    assert zeroed.data["supply_shut"] is True
+    # no task while the supply is shut: refused at once, naming the supply
+    with pytest.raises(ValueError, match="open the supply"):
+        rt.start_task(TaskSpec("hold"))
+    rt.run_for(0.01)
+    assert rt.mode is Mode.INACTIVE
+    # opened again, the readings are corrected with both offsets and a task starts
+    rig.set_supply(True)
+    rt.run_for(0.5)
+    sup = [rt._last_reading.p_supply_pa for _ in range(200) if rt.tick() is None]
+    assert abs(np.mean(sup) - rig.p_supply_pa) < 200.0
+    rt.start_task(TaskSpec("hold"))
+    rt.run_for(0.01)
+    assert rt.mode is Mode.ACTIVE
+
+
+def test_a_zero_with_the_supply_on_keeps_the_last_supply_offset():
+    rt, rig = _zeroed_bench({}, supply_on=False)
+    sup_offset = rt.zeroing.supply_offset_pa
+    rig.set_supply(True)
+    rt.rezero()
+    for _ in range(3000):
+        rt.tick()
+        if rt.zeroing.done:
+            break
+    assert rt.zeroing.state is ZeroState.DONE and not rt.zeroing.supply_shut
+    assert rt.zeroing.supply_offset_pa == sup_offset
+    # and the chambers' zero now holds the leak-held excess again
+    excess = rig.true_state()["pressures_pa"] - P_ATM_PA
+    assert np.max(excess) > 1000.0
+    assert np.allclose(rt.zeroing.offset_pa, rig._p_sensors.offset_pa[:2] + excess, atol=200.0)
+
+
+def test_zero_transducers_shuts_the_simulated_supply_and_opens_it_again():
+    rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}})
+    out = zero_transducers(rt, rig)
+    assert out["zeroing"] == "done" and out["supply_shut"] and rig.supply_on
+    assert np.max(np.abs(out["p_offset_residual_pa"])) < 200.0
+    # with the supply on, three times the leakage holds the vented chambers so far above
+    # atmosphere that the zero is refused, and the message says what to do
+    rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}})
+    out = zero_transducers(rt, rig, shut_supply=False)
+    assert out["zeroing"] == "failed" and rt.last_trip.rule is Rule.PRESSURE_ZERO
+    assert "shut the supply" in rt.last_trip.message
+
+
+def test_a_task_waiting_for_a_zero_taken_with_the_supply_shut_is_refused():
+    rt, rig = build_sim_runtime(seed=3, kind="cylinder")
+    rig.set_supply(False)
+    rt.start_task(TaskSpec("hold"))  # asked for before the first reading: waits
+    rt.run_for(2.0)
+    assert rt.zeroing.done and rt.zeroing.supply_shut and rt.mode is Mode.INACTIVE
+    refused = [e for e in rt.events_since(0) if e.kind == "refused"]
+    assert refused and "open the supply" in refused[-1].data["reason"]

@@ -259,7 +259,8 @@ function onMessage(m) {
   liveCells.rate.textContent = String(Math.round(rateWindow.length / 2));
   setMode(m.mode);
   document.getElementById("supervisor").textContent = m.supervisor ?? "–";
-  document.getElementById("zeroing").textContent = m.zeroing ?? "–";
+  const exact = m.zeroing === "done" && m.zeroing_supply_shut ? " (supply shut: exact)" : "";
+  document.getElementById("zeroing").textContent = (m.zeroing ?? "–") + exact;
   if (m.task_pending) {
     say(runMsg, "Zeroing the pressure sensors (valves vented); the task starts when it is done.", "info");
   }
