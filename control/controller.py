@@ -45,6 +45,7 @@ __all__ = [
     "import_learned",
     "initial_state",
     "restart_estimator",
+    "resync_position",
     "step",
     "update_params",
 ]
@@ -663,6 +664,25 @@ def restart_estimator(
     return ControllerState(S)
 
 
+def _measured_pose(params: ControllerParams, reading: Reading) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles and task pose from a reading's potentiometers, as the kernel finds them."""
+    pots = params.k_vec[44:52]
+    q = (np.asarray(reading.pot_v) - pots[:4]) / pots[4:]
+    return q, kinematics.forward_kinematics(q, params.g_packed)
+
+
+def _set_position(S: np.ndarray, params: ControllerParams, q: np.ndarray,
+                  x_m: np.ndarray) -> None:
+    """Put every position the estimators hold at the measured ``x_m`` (in place)."""
+    a, _ = _OFF["r_hat"]
+    S[a + 1 : a + 12 : 3] = x_m
+    a, b = _OFF["bw"]
+    S[a:b] = estimator.butterworth_init(x_m, params.bw_b, params.bw_a).ravel()
+    for name, val in (("x_prev", x_m), ("q", q), ("x_hat", x_m)):
+        a, b = _OFF[name]
+        S[a:b] = val
+
+
 def initial_state(params: ControllerParams, reading: Reading | None = None) -> ControllerState:
     """A fresh state at rest where the first reading says the arm is, from the prior."""
     S = np.zeros(STATE_SIZE)
@@ -670,17 +690,27 @@ def initial_state(params: ControllerParams, reading: Reading | None = None) -> C
     bound = np.repeat(params.gains.a_max_n, N_RBF)
     S[a:b] = np.clip(params.a_hat_prior, -bound, bound)
     if reading is not None and params.kind == "arm":
-        pots = params.k_vec[44:52]  # as the kernel reads them
-        q = (np.asarray(reading.pot_v) - pots[:4]) / pots[4:]
-        x_m = kinematics.forward_kinematics(q, params.g_packed)
+        q, x_m = _measured_pose(params, reading)
         a_m = _accel_task_v(np.asarray(reading.accel_v, dtype=float), x_m[3], geo.ACCEL_V0)
         a, b = _OFF["r_hat"]
         S[a:b] = estimator.observer_init(x_m, a_m).ravel()
-        a, b = _OFF["bw"]
-        S[a:b] = estimator.butterworth_init(x_m, params.bw_b, params.bw_a).ravel()
-        for name, val in (("x_prev", x_m), ("q", q), ("x_hat", x_m)):
-            a, b = _OFF[name]
-            S[a:b] = val
+        _set_position(S, params, q, x_m)
+    return ControllerState(S)
+
+
+def resync_position(
+    state: ControllerState, params: ControllerParams, reading: Reading
+) -> ControllerState:
+    """A state whose estimated positions jump to where ``reading`` says the arm is.
+
+    For a loop that lost the CPU for many periods while the arm moved: the estimator
+    (eq. 8), discretized for one period, would read the whole stall's travel as one
+    period's and its velocity would spike. Only the positions move; the velocity, the
+    accelerometer offsets (delta), the assistance and everything learned are kept.
+    """
+    S = state.vec.copy()
+    if params.kind == "arm":
+        _set_position(S, params, *_measured_pose(params, reading))
     return ControllerState(S)
 
 

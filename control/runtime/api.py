@@ -79,6 +79,9 @@ class LoopStats:
     late_p999_s: float
     overruns: int  #: ticks that started more than half a period late
     longest_tick_s: float  #: longest compute time of one tick
+    #: ticks that came so late (more than ten periods) that the estimate's positions were
+    #: moved to the reading first (``control.controller.resync_position``)
+    resyncs: int = 0
 
 
 @dataclass(frozen=True, slots=True)

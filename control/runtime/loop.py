@@ -73,6 +73,8 @@ _MODE = COLUMN_SLICES["mode"].start
 _SUP_OK = COLUMN_SLICES["supervisor_ok"].start
 
 _MODES = list(Mode)
+#: A tick this many periods late moves the estimate's positions to the reading first.
+_RESYNC_PERIODS = 10
 #: Lateness histogram edges, s: 1 us to 100 ms, log-spaced.
 _LATE_EDGES = list(np.logspace(-6, -1, 201))
 
@@ -175,6 +177,7 @@ class Runtime:
         self._t_next: float | None = None
         self._late = _LatenessHistogram()
         self._overruns = 0
+        self._resyncs = 0
         self._longest_tick_s = 0.0
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
@@ -227,6 +230,7 @@ class Runtime:
         self._t_next = None
         self._late = _LatenessHistogram()
         self._overruns = 0
+        self._resyncs = 0
         self._longest_tick_s = 0.0
 
     def _run(self) -> None:
@@ -295,6 +299,12 @@ class Runtime:
             # first good reading says the arm is, keeping what was learned.
             self.state = ctl.restart_estimator(self.state, self.params, reading)
             self._restart_estimator = False
+        elif lateness > _RESYNC_PERIODS * self.period_s and sensors_ok:
+            # The loop lost the CPU while the arm moved (allowed on a simulated rig, whose
+            # timing rule is lenient): the estimator would take the stall's travel for one
+            # period's and its velocity would spike. Move its positions to the reading.
+            self.state = ctl.resync_position(self.state, self.params, reading)
+            self._resyncs += 1
         # Commands are applied here, at the tick boundary, once the state exists (an
         # import before the first tick must land on the estimate of the first reading).
         self._drain_mailbox()
@@ -566,6 +576,7 @@ class Runtime:
             late_p999_s=h.percentile(99.9),
             overruns=self._overruns,
             longest_tick_s=self._longest_tick_s,
+            resyncs=self._resyncs,
         )
 
     def _publish(self) -> None:

@@ -224,6 +224,7 @@ def test_websocket_stream(live: World) -> None:
         "late_p999_s",
         "overruns",
         "longest_tick_s",
+        "resyncs",
     }
     assert m["alarms_active"] == 0
     for token in ("", "nonsense"):

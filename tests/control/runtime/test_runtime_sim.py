@@ -384,6 +384,49 @@ def test_supervisor_trips_on_a_burst_of_overruns():
     assert data["overruns_in_row"] == n
 
 
+def _stalled_lift(seed: int) -> tuple[Runtime, float, float]:
+    """A 100 ms stall while the robot lifts the arm off the table: the peak estimated and
+    true hand speeds (m/s) over the 0.2 s after it."""
+    clock = LateClock()
+    rt, rig = build_sim_runtime(
+        seed=seed, clock=clock, zeroing=None,
+        rig_overrides={"patient": {"effort": "reach", "impairment": "gravity",
+                                   "strength": 0.5}, "arm": {"table": True}},
+        limit_overrides={"max_lateness_s": 1.0, "overrun_burst": 2000})
+    rt.run_for(3.0)  # vented, the arm comes to rest on the table
+    rt.start_task(TaskSpec("reach_game"))
+    for _ in range(3000):  # until the lift is fast
+        rt.tick()
+        if np.linalg.norm(rig.true_state()["x_dot"][:3]) > 0.5:
+            break
+    clock.late_once(0.1)
+    est, true = 0.0, 0.0
+    for _ in range(200):
+        rt.tick()
+        est = max(est, float(np.linalg.norm(rt.state.xd_hat[:3])))
+        true = max(true, float(np.linalg.norm(rig.true_state()["x_dot"][:3])))
+    return rt, est, true
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_long_stall_moves_the_estimate_to_the_reading_instead_of_a_velocity_spike(
+        seed, monkeypatch):
+    """The console's simulated rig allows a late loop (its timing rule only catches a hung
+    one); in a 100 ms stall the hand moves centimetres in what the estimator takes for one
+    period. Without the resync the estimated speed overshoots the true one, and a few
+    such stalls tripped the 2 m/s hand-speed rule in the console's browser test on a
+    loaded machine; with it the estimate follows the true speed."""
+    rt, est, true = _stalled_lift(seed)
+    assert rt.loop_stats().resyncs == 1 and rt.mode is Mode.ACTIVE
+    monkeypatch.setattr("control.runtime.loop._RESYNC_PERIODS", 10**9)
+    rt0, est0, true0 = _stalled_lift(seed)
+    assert rt0.loop_stats().resyncs == 0
+    print(f"\n100 ms stall, seed {seed}: peak speed true {true:.2f}, estimated {est:.2f} m/s "
+          f"with the resync; true {true0:.2f}, estimated {est0:.2f} m/s without")
+    assert true > 0.5 and abs(est - true) < 0.15 * true
+    assert est0 > 1.4 * true0
+
+
 # ---------------------------------------------------------------------------- 4. handoff
 GRAVITY_PATIENT = {"patient": {"effort": "reach", "impairment": "gravity", "strength": 0.3}}
 
