@@ -492,16 +492,6 @@ def _matvec(A, x):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _matvec_t(A, x):
-    """``A^T x`` for a small matrix."""
-    out = np.zeros(A.shape[1])
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            out[j] += A[i, j] * x[i]
-    return out
-
-
-@numba.njit(cache=True, error_model="numpy")
 def cylinder_forces(J_e, J_c, F_r):
     """Eq. (11): cylinder forces from task forces, ``f = J_c^-T J_e^T F_r``.
 
@@ -517,13 +507,13 @@ def cylinder_forces(J_e, J_c, F_r):
     f : (4,) float64
         Cylinder forces, N, positive extending (so ``f . l_dot = F_r . x_dot``).
     """
-    return solve(J_c.T, _matvec_t(J_e, F_r))
+    return solve(J_c.T, _matvec(J_e.T, F_r))
 
 
 @numba.njit(cache=True, error_model="numpy")
 def task_forces(J_e, J_c, f):
     """Eq. (41): task forces from cylinder forces, ``F_r = J_e^-T J_c^T f``."""
-    return solve(J_e.T, _matvec_t(J_c, f))
+    return solve(J_e.T, _matvec(J_c.T, f))
 
 
 @numba.njit(cache=True, error_model="numpy")
