@@ -79,7 +79,7 @@ def build_sim_runtime(
     return runtime, rig
 
 
-def zero_transducers(runtime: Runtime, rig=None, shut_supply: bool = True) -> dict[str, Any]:
+def zero_transducers(runtime: Runtime, rig=None) -> dict[str, Any]:
     """Tick the vented rig in this thread until the runtime has zeroed its transducers.
 
     The runtime zeroes them by itself when the rig comes up (and a task asked for
@@ -92,19 +92,14 @@ def zero_transducers(runtime: Runtime, rig=None, shut_supply: bool = True) -> di
     hand is held at its start pose meanwhile by its own static support wrench (a
     therapist holding the arm; the simulated patient's ``static_support_wrench``), let go
     when zeroing is done.
-
-    With ``shut_supply`` and a simulated ``rig``, the supply is shut while the zero is
-    taken and opened again afterwards, the procedure that makes the zero exact
-    (:mod:`control.runtime.zeroing`); a real rig's operator closes its shut-off valve.
+    A simulated rig's supply is shut meanwhile by the runtime itself (an exact zero,
+    ``ZeroingSettings.shut_supply``); this returns once it reads open again.
     """
     z = runtime.zeroing
     t0 = runtime.clock.now()
     if z.settings is None:
         return {"zeroing": z.state.value}
     hold = rig is not None and rig.info.kind == "arm" and hasattr(rig, "patient")
-    shut = shut_supply and hasattr(rig, "set_supply") and not z.done
-    if shut:
-        rig.set_supply(False)
     if hold:
         # The patient rests meanwhile: an arm moved while the chambers vent pumps them,
         # and the zero would take that pressure for offset.
@@ -113,15 +108,12 @@ def zero_transducers(runtime: Runtime, rig=None, shut_supply: bool = True) -> di
         rig.push(rig.patient.static_support_wrench(x0), 3600.0)
     limit = round((z.settings.timeout_s + 1.0) / runtime.period_s)
     for _ in range(limit):
-        if z.done or runtime.mode is Mode.FAULT:
+        if runtime.ready_for_task or runtime.mode is Mode.FAULT:
             break
         runtime.tick()
     if hold:
         rig.push(np.zeros(4), 0.0)
         rig.patient.effort = effort
-    if shut:
-        rig.set_supply(True)
-        runtime.tick()  # one reading with the supply open, so a task may start
     n = runtime.rig.info.n_chambers
     out: dict[str, Any] = {
         "zeroing": z.state.value,

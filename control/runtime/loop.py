@@ -75,6 +75,8 @@ _SUP_OK = COLUMN_SLICES["supervisor_ok"].start
 _MODES = list(Mode)
 #: A tick this many periods late moves the estimate's positions to the reading first.
 _RESYNC_PERIODS = 10
+#: How long a task waits for the supply the runtime opened after zeroing to read open, s.
+_SUPPLY_OPEN_WAIT_S = 2.0
 #: Lateness histogram edges, s: 1 us to 100 ms, log-spaced.
 _LATE_EDGES = list(np.logspace(-6, -1, 201))
 
@@ -189,6 +191,14 @@ class Runtime:
         self.zeroing = PressureZeroing(rig.info.n_chambers, params.p_atm_pa,
                                        self.period_s, zeroing, n_joints=rig.info.n_joints)
         self._zero_on = zeroing is not None
+        #: A rig that can shut its own supply has it shut while the transducers are zeroed
+        #: (an exact zero, control.runtime.zeroing); the runtime opens it again after.
+        self._shut_supply = (zeroing is not None and zeroing.shut_supply
+                             and callable(getattr(rig, "set_supply", None)))
+        self._supply_shut_by_us = False
+        #: After the runtime opened the supply again: wait until it reads open (or this
+        #: clock time passes) before a task starts.
+        self._supply_open_by_s: float | None = None
         #: A task asked for while the transducers are being zeroed: it starts when done.
         self._pending: TaskSpec | None = None
 
@@ -217,6 +227,7 @@ class Runtime:
         try:
             self.rig.deactivate()
         finally:
+            self._open_supply()
             self.rig.close()
 
     def warm_up(self, ticks: int = 3) -> None:
@@ -278,8 +289,14 @@ class Runtime:
         if trip is None and self.mode is Mode.ACTIVE:
             trip = self.supervisor.check_timing(lateness, self.period_s)
         zeroing = self.zeroing
+        if self._supply_open_by_s is not None and (
+                not self._supply_shut() or t_start > self._supply_open_by_s):
+            self._supply_open_by_s = None  # open again (or given up on: a task is refused)
         if trip is None and zeroing.in_progress and self.mode is not Mode.ACTIVE:
             # the valves hold the safe state in every mode but ACTIVE: the chambers vent
+            if self._shut_supply and not self._supply_shut_by_us:
+                self.rig.set_supply(False)  # the vent phase lets the supply line empty
+                self._supply_shut_by_us = True
             trip = zeroing.feed(raw.p_chamber_pa, raw.pot_v, raw.p_supply_pa)
             if zeroing.done:
                 reading = zeroing.correct(raw)
@@ -289,6 +306,9 @@ class Runtime:
                 # (status() says whether it was shut, which makes the zero exact)
                 self._emit("zeroed", {**zeroing.status(), "p_supply_pa": raw.p_supply_pa})
                 self._publish()
+        if self._supply_shut_by_us and not zeroing.in_progress:  # done, failed or reset
+            self._open_supply()
+            self._supply_open_by_s = t_start + _SUPPLY_OPEN_WAIT_S
 
         t_s = self._t_next
         sensors_ok = trip is None
@@ -308,7 +328,8 @@ class Runtime:
         # Commands are applied here, at the tick boundary, once the state exists (an
         # import before the first tick must land on the estimate of the first reading).
         self._drain_mailbox()
-        if self._pending is not None and zeroing.done and trip is None:
+        if (self._pending is not None and zeroing.done and trip is None
+                and self._supply_open_by_s is None):
             spec, self._pending = self._pending, None
             self._start_task(spec)
         active = self.mode is Mode.ACTIVE and trip is None and self.task is not None
@@ -401,12 +422,14 @@ class Runtime:
         except ValueError as exc:
             self._emit("refused", {"command": "start", "reason": str(exc)})
             return
-        if not self.zeroing.done:
+        if not self.zeroing.done or self._supply_open_by_s is not None:
             # Pressing start right after power-up is normal: wait the second the zeroing
-            # takes (valves vented, mode INACTIVE) and then start, rather than refuse.
+            # takes (valves vented, mode INACTIVE; then the supply opening again, if the
+            # runtime shut it) and then start, rather than refuse.
             self._pending = spec
-            self._emit("task_waiting", {"kind": spec.kind,
-                                        "reason": "zeroing the pressure transducers",
+            why = ("zeroing the pressure transducers" if not self.zeroing.done
+                   else "opening the supply after zeroing")
+            self._emit("task_waiting", {"kind": spec.kind, "reason": why,
                                         "zeroing": self.zeroing.state.value})
             self._publish()
             return
@@ -476,6 +499,18 @@ class Runtime:
             elif cmd == "patient":
                 self._apply_patient(*arg)
 
+    @property
+    def ready_for_task(self) -> bool:
+        """Zeroing done and the supply the runtime shut for it open again: a task started
+        now starts at the next tick (unless it is refused)."""
+        return self.zeroing.done and self._supply_open_by_s is None
+
+    def _open_supply(self) -> None:
+        """Open the supply the runtime shut for zeroing (nothing if it did not)."""
+        if self._supply_shut_by_us:
+            self._supply_shut_by_us = False
+            self.rig.set_supply(True)
+
     def _rezero(self) -> None:
         if not self._zero_on:
             self._emit("refused", {"command": "rezero", "reason": "zeroing is off"})
@@ -509,8 +544,9 @@ class Runtime:
         A supply left shut (after an exact zero, say) leaves no valve anything to push.
         """
         r = self._last_reading
-        if r is None or r.p_supply_pa >= self.params.p_atm_pa + SUPPLY_SHUT_GAUGE_PA:
-            return None
+        if (r is None or r.p_supply_pa >= self.params.p_atm_pa + SUPPLY_SHUT_GAUGE_PA
+                or self._supply_shut_by_us or self._supply_open_by_s is not None):
+            return None  # open, or shut for the zero by the runtime, which opens it
         gauge_kpa = (r.p_supply_pa - self.params.p_atm_pa) / 1e3
         return f"the supply reads {gauge_kpa:.0f} kPa gauge: open the supply first"
 

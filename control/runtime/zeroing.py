@@ -37,12 +37,15 @@ With the supply on, each valve's supply-side leakage holds a vented chamber a li
 above atmosphere (1-2 kPa on the simulated rig, growing about with the square of the
 leakage, see ``docs/simulated-rig.md``); that excess is read as part of the offset, so
 after such a zero a chamber reads that much *below* its true pressure. With the supply
-shut (a shut-off valve ahead of the servovalves, closed by the operator), nothing holds
-the chambers above atmosphere and the zero is exact. The runtime cannot shut the supply,
-but it sees it: when the supply transducer read below ``p_atm + SUPPLY_SHUT_GAUGE_PA``
-throughout the accepted window, the zero is marked ``supply_shut`` and the supply
-transducer, vented too, is zeroed with the chambers (otherwise its offset is kept from
-the last such zero, zero at first). A task is not started while the supply is shut
+shut (a shut-off valve ahead of the servovalves), nothing holds the chambers above
+atmosphere and the zero is exact. A rig that can shut its own supply (``set_supply``:
+the simulated rigs) has it shut by the runtime for the zeroing and opened again after
+(``ZeroingSettings.shut_supply``); on a real rig the operator closes the valve. Either
+way the runtime sees it: when the supply transducer read below
+``p_atm + SUPPLY_SHUT_GAUGE_PA`` throughout the accepted window, the zero is marked
+``supply_shut`` and the supply transducer, vented too, is zeroed with the chambers
+(otherwise its offset is kept from the last such zero, zero at first). A task is not
+started while the supply is shut by anyone but the runtime
 (:class:`control.runtime.loop.Runtime` refuses it, naming the supply).
 """
 
@@ -111,6 +114,10 @@ class ZeroingSettings:
         chamber is not venting, and no offset should hide that.
     timeout_s
         Trip when no steady window was found this long after zeroing began, s.
+    shut_supply
+        On a rig that can shut its own supply (one with ``set_supply``, the simulated
+        rigs), the runtime shuts it while zeroing and opens it again afterwards, so the
+        zero is exact; a real rig's operator closes its shut-off valve by hand.
     """
 
     vent_s: float = 0.5
@@ -119,8 +126,12 @@ class ZeroingSettings:
     steady_pot_v: float = 0.05
     max_offset_pa: float = 20e3
     timeout_s: float = 10.0
+    shut_supply: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.shut_supply, bool):
+            raise ValueError(f"zeroing shut_supply must be true or false, "
+                             f"got {self.shut_supply!r}")
         for name in ("vent_s", "window_s", "steady_pa", "steady_pot_v", "max_offset_pa",
                      "timeout_s"):
             v = getattr(self, name)

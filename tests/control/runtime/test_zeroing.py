@@ -283,9 +283,17 @@ def test_an_oscillating_patient_keeps_the_simulated_arm_from_zeroing():
     assert rt.zeroing.state is ZeroState.DONE
 
 
-def _zeroed_bench(overrides: dict, supply_on: bool = True) -> tuple[Runtime, object]:
-    rt, rig = build_sim_runtime(seed=3, kind="cylinder", rig_overrides=overrides)
-    rig.set_supply(supply_on)
+#: The runtime leaves the supply alone (a real rig's, or an operator's choice).
+HANDS_OFF = ZeroingSettings(shut_supply=False)
+
+
+def _zeroed_bench(overrides: dict, supply: str = "auto") -> tuple[Runtime, object]:
+    """The bench zeroed with its supply shut by the runtime (``auto``), left on (``on``) or
+    shut by hand before the runtime starts (``shut``)."""
+    zeroing = ZeroingSettings() if supply == "auto" else HANDS_OFF
+    rt, rig = build_sim_runtime(seed=3, kind="cylinder", rig_overrides=overrides,
+                                zeroing=zeroing)
+    rig.set_supply(supply != "shut")
     rt.run_for(0.0)
     for _ in range(3000):
         if rt.zeroing.done:
@@ -313,7 +321,7 @@ def test_zeroing_removes_the_simulated_offsets_on_a_leak_free_bench():
 def test_with_leakage_the_vented_excess_is_read_as_offset():
     # With the supply on, each valve's supply-side leakage holds a vented chamber above
     # atmosphere: zeroing takes that excess for offset (documented, not removable here).
-    rt, rig = _zeroed_bench({})
+    rt, rig = _zeroed_bench({}, supply="on")
     excess = rig.true_state()["pressures_pa"] - P_ATM_PA
     assert np.all(excess > 0.0) and np.max(excess) > 1000.0
     assert np.allclose(rt.zeroing.offset_pa, rig._p_sensors.offset_pa[:2] + excess, atol=200.0)
@@ -351,7 +359,7 @@ def test_the_simulated_patient_rests_while_the_arm_is_zeroed():
 def test_with_the_supply_shut_the_zero_is_exact_despite_leakage():
     # Shut, no valve leakage holds a chamber above atmosphere: the zero is the offset,
     # and the vented supply transducer is zeroed too.
-    rt, rig = _zeroed_bench({}, supply_on=False)
+    rt, rig = _zeroed_bench({}, supply="shut")
     truth = rig._p_sensors.offset_pa
     assert rt.zeroing.supply_shut
     assert np.allclose(rt.zeroing.offset_pa, truth[:2], atol=200.0)
@@ -374,7 +382,7 @@ def test_with_the_supply_shut_the_zero_is_exact_despite_leakage():
 
 
 def test_a_zero_with_the_supply_on_keeps_the_last_supply_offset():
-    rt, rig = _zeroed_bench({}, supply_on=False)
+    rt, rig = _zeroed_bench({}, supply="shut")
     sup_offset = rt.zeroing.supply_offset_pa
     rig.set_supply(True)
     rt.rezero()
@@ -390,24 +398,47 @@ def test_a_zero_with_the_supply_on_keeps_the_last_supply_offset():
     assert np.allclose(rt.zeroing.offset_pa, rig._p_sensors.offset_pa[:2] + excess, atol=200.0)
 
 
-def test_zero_transducers_shuts_the_simulated_supply_and_opens_it_again():
+def test_the_runtime_shuts_a_simulated_supply_to_zero_and_opens_it_again():
+    rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}})
+    rt.start_task(TaskSpec("zero_force"))  # asked for at once: waits
+    supply = []
+    for _ in range(3000):
+        rt.tick()
+        supply.append(rig.supply_on)
+        if rt.mode is Mode.ACTIVE:
+            break
+    assert rt.mode is Mode.ACTIVE and rig.supply_on and not all(supply)
+    assert rt.zeroing.supply_shut
+    residual = rt.zeroing.offset_pa - rig._p_sensors.offset_pa[:8]
+    assert np.max(np.abs(residual)) < 200.0
+    # zero_transducers returns once the supply reads open again, so a task may start
     rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}})
     out = zero_transducers(rt, rig)
-    assert out["zeroing"] == "done" and out["supply_shut"] and rig.supply_on
-    assert np.max(np.abs(out["p_offset_residual_pa"])) < 200.0
-    # with the supply on, three times the leakage holds the vented chambers so far above
-    # atmosphere that the zero is refused, and the message says what to do
-    rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}})
-    out = zero_transducers(rt, rig, shut_supply=False)
+    assert out["zeroing"] == "done" and out["supply_shut"] and rt.ready_for_task
+    rt.start_task(TaskSpec("zero_force"))
+    rt.tick()
+    assert rt.mode is Mode.ACTIVE
+    # with the supply left on, three times the leakage holds the vented chambers so far
+    # above atmosphere that the zero is refused, and the message says what to do
+    rt, rig = build_sim_runtime(seed=5, rig_overrides={"rig": {"leak_scale": 3.0}},
+                                zeroing=HANDS_OFF)
+    out = zero_transducers(rt, rig)
     assert out["zeroing"] == "failed" and rt.last_trip.rule is Rule.PRESSURE_ZERO
     assert "shut the supply" in rt.last_trip.message
 
 
 def test_a_task_waiting_for_a_zero_taken_with_the_supply_shut_is_refused():
-    rt, rig = build_sim_runtime(seed=3, kind="cylinder")
-    rig.set_supply(False)
+    rt, rig = build_sim_runtime(seed=3, kind="cylinder", zeroing=HANDS_OFF)
+    rig.set_supply(False)  # by hand: the runtime does not open it
     rt.start_task(TaskSpec("hold"))  # asked for before the first reading: waits
     rt.run_for(2.0)
     assert rt.zeroing.done and rt.zeroing.supply_shut and rt.mode is Mode.INACTIVE
     refused = [e for e in rt.events_since(0) if e.kind == "refused"]
     assert refused and "open the supply" in refused[-1].data["reason"]
+
+
+@pytest.mark.parametrize("bad", [{"window_s": 0.0}, {"steady_pa": -1.0},
+                                 {"timeout_s": float("nan")}, {"shut_supply": "yes"}])
+def test_bad_zeroing_settings_are_refused_naming_the_field(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        ZeroingSettings(**bad)
