@@ -38,10 +38,10 @@ from control.runtime.supervisor import Rule, SafetyLimits, Supervisor, Trip
 from control.runtime.tasks import Reference, RefMode, Task, TaskContext, make_task
 from control.runtime.telemetry import COLUMN_SLICES, TelemetryRing
 from control.runtime.zeroing import (
-    SUPPLY_SHUT_GAUGE_PA,
     PressureZeroing,
     ZeroingSettings,
     ZeroState,
+    supply_reads_shut,
 )
 
 __all__ = ["Runtime"]
@@ -290,7 +290,8 @@ class Runtime:
             trip = self.supervisor.check_timing(lateness, self.period_s)
         zeroing = self.zeroing
         if self._supply_open_by_s is not None and (
-                not self._supply_shut() or t_start > self._supply_open_by_s):
+                not supply_reads_shut(reading.p_supply_pa, self.params.p_atm_pa)
+                or t_start > self._supply_open_by_s):
             self._supply_open_by_s = None  # open again (or given up on: a task is refused)
         if trip is None and zeroing.in_progress and self.mode is not Mode.ACTIVE:
             # the valves hold the safe state in every mode but ACTIVE: the chambers vent
@@ -544,7 +545,7 @@ class Runtime:
         A supply left shut (after an exact zero, say) leaves no valve anything to push.
         """
         r = self._last_reading
-        if (r is None or r.p_supply_pa >= self.params.p_atm_pa + SUPPLY_SHUT_GAUGE_PA
+        if (r is None or not supply_reads_shut(r.p_supply_pa, self.params.p_atm_pa)
                 or self._supply_shut_by_us or self._supply_open_by_s is not None):
             return None  # open, or shut for the zero by the runtime, which opens it
         gauge_kpa = (r.p_supply_pa - self.params.p_atm_pa) / 1e3

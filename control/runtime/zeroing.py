@@ -60,12 +60,18 @@ import numpy as np
 from control.rig.base import Reading
 from control.runtime.supervisor import Rule, Trip
 
-__all__ = ["SUPPLY_SHUT_GAUGE_PA", "PressureZeroing", "ZeroState", "ZeroingSettings"]
+__all__ = ["SUPPLY_SHUT_GAUGE_PA", "PressureZeroing", "ZeroState", "ZeroingSettings",
+           "supply_reads_shut"]
 
 #: A supply transducer reading less than this above atmosphere means the supply is shut,
 #: Pa. Far below any working supply (the paper's 690 kPa) and far above the
 #: transducer's own error (1.75-7 kPa, physics.md).
 SUPPLY_SHUT_GAUGE_PA = 50e3
+
+
+def supply_reads_shut(p_supply_pa: float, p_atm_pa: float) -> bool:
+    """The supply transducer says the supply is shut (under ``SUPPLY_SHUT_GAUGE_PA``)."""
+    return p_supply_pa < p_atm_pa + SUPPLY_SHUT_GAUGE_PA
 
 
 class ZeroState(enum.Enum):
@@ -300,7 +306,7 @@ class PressureZeroing:
                 return self._not_steady(drift - tol)
             return None
         offset = (self._p0 + mean_d)[: self.n] - self.p_atm_pa
-        shut = self._sup_max < self.p_atm_pa + SUPPLY_SHUT_GAUGE_PA
+        shut = supply_reads_shut(self._sup_max, self.p_atm_pa)
         sup_offset = self._sup_sum / n - self.p_atm_pa if shut else self.supply_offset_pa
         worst = int(np.argmax(np.abs(offset)))
         if abs(offset[worst]) > s.max_offset_pa or abs(sup_offset) > s.max_offset_pa:

@@ -442,3 +442,32 @@ def test_a_task_waiting_for_a_zero_taken_with_the_supply_shut_is_refused():
 def test_bad_zeroing_settings_are_refused_naming_the_field(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         ZeroingSettings(**bad)
+
+
+def test_a_task_waits_until_the_reopened_supply_reads_open():
+    """A real supply line refills in a while: the runtime must wait for the transducer,
+    not for its own command. Here the bench's supply reads shut for 0.3 s after the
+    runtime opens it; the waiting task starts only once it reads open."""
+    rt, rig = build_sim_runtime(seed=3, kind="cylinder")
+    set_supply = rig.set_supply
+    opened_at: list[float] = []
+
+    def slow_set_supply(on: bool) -> None:
+        if on:
+            opened_at.append(rig.clock.now())
+        else:
+            set_supply(False)
+
+    rig.set_supply = slow_set_supply
+    rt.start_task(TaskSpec("hold"))
+    started_at = None
+    for _ in range(3000):
+        if opened_at and rig.clock.now() >= opened_at[0] + 0.3 and not rig.supply_on:
+            set_supply(True)  # the line has refilled
+        rt.tick()
+        if rt.mode is Mode.ACTIVE:
+            started_at = rig.clock.now()
+            break
+    assert rt.zeroing.supply_shut and opened_at and started_at is not None
+    assert started_at >= opened_at[0] + 0.3
+    assert not [e for e in rt.events_since(0) if e.kind == "refused"]
