@@ -504,13 +504,13 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     n_ch = 2 * n_cyl
     est = int(k[28])
     # Every temporary of the kernel is a view into one scratch allocation.
-    W = np.zeros(120)
+    W = np.zeros(108)
     q, x_hat, xd_hat, F, s = W[0:4], W[4:8], W[8:12], W[12:16], W[16:20]
     f_d, fd, mdot, u = W[20:24], W[24:28], W[28:36], W[36:44]
     Psi, Omega, Phi_l, lc = W[44:48], W[48:52], W[52:56], W[56:60]
     ld, coupling, x_m, ln = W[60:64], W[64:68], W[68:72], W[72:76]
-    J_e = W[88:104].reshape((4, 4))
-    J_c = W[104:120].reshape((4, 4))
+    J_e = W[76:92].reshape((4, 4))
+    J_c = W[92:108].reshape((4, 4))
     # --- sensors -> task position (Appendix B) and accelerations -------------------
     if is_arm:
         for j in range(4):

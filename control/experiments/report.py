@@ -27,23 +27,14 @@ from typing import Any
 import numpy as np
 
 from control.experiments.scenario import Scenario, load_scenario
+from control.runtime.api import json_safe
 
 __all__ = ["Claim", "Plan", "add_arguments", "jsonable", "main", "plan", "reproduce"]
 
 
-def jsonable(obj: Any) -> Any:
-    """Plain JSON values: arrays to lists, NaN and infinities to ``None``."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple | set):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+#: Plain JSON values (the runtime's own converter): arrays to lists, NaN and infinities
+#: to ``None``.
+jsonable = json_safe
 
 
 @dataclass(frozen=True)
@@ -114,6 +105,19 @@ def _fmt_bias(m: dict[str, Any]) -> str:
     """The mean offset of the controller's estimate from the true hand, x, y, z in mm."""
     b = [v * 1e3 for v in m["estimate_bias_m"]]
     return f"({b[0]:.1f}, {b[1]:.1f}, {b[2]:.1f}) mm, length {math.hypot(*b):.1f} mm"
+
+
+def _measured_claim(title: str, m: dict[str, Any],
+                    held: Callable[[float, float], bool]) -> Claim:
+    """``title``'s claim judged again on the controller's own estimate against the
+    reference (what the paper could measure with its sensors, like the leakage rows);
+    ``held(last, first)`` takes the last- and first-window RMS errors, m."""
+    mf, ml = m["rms_measured_error_first_m"], m["rms_measured_error_last_m"]
+    return Claim(f"{title}, measured", "the same on the error the controller measures "
+                 "(its estimate against the reference)",
+                 f"last {_fmt_mm(ml)}, first {_fmt_mm(mf)} (ratio {ml / mf:.2f}); estimate "
+                 f"bias {_fmt_bias(m)}{_trips(m)}",
+                 bool(held(ml, mf) and m["supervisor_trips"] == 0))
 
 
 def _run_job(job: tuple[str, Scenario, bool]) -> tuple[str, Any, float]:
@@ -377,14 +381,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
             if f == 2.0:
                 claims.append(Claim("Fig. 14, 2 Hz", "last-2-s RMS error at most 5 mm",
                                     _fmt_mm(last), bool(last <= 0.005)))
-            # the same claims on the controller's own estimate against the reference:
-            # what the paper could measure with its sensors (like the leakage rows)
-            mf, ml = m["rms_measured_error_first_m"], m["rms_measured_error_last_m"]
-            claims.append(Claim(f"Fig. 14, {f:g} Hz, measured", "the same on the error the "
-                                "controller measures (its estimate against the reference)",
-                                f"last {_fmt_mm(ml)}, first {_fmt_mm(mf)} (ratio "
-                                f"{ml / mf:.2f}); estimate bias {_fmt_bias(m)}{_trips(m)}",
-                                bool(ml <= mf / 3 and m["supervisor_trips"] == 0)))
+            claims.append(_measured_claim(f"Fig. 14, {f:g} Hz", m,
+                                          lambda last, first: last <= first / 3))
         figs["fig14"] = str(fg.fig14(runs, p.sine_hz, out_dir / "fig14.png", LEAD_IN_S))
         for r in runs:
             r.series = {}
@@ -404,13 +402,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
                                 f"{_fmt_mm(m['max_error_last_m'])}{_trips(m)}",
                                 bool(last <= 0.01 and last <= 0.5 * first
                                      and m["supervisor_trips"] == 0)))
-            mf, ml = m["rms_measured_error_first_m"], m["rms_measured_error_last_m"]
-            claims.append(Claim(f"Fig. 15, {label}, measured", "the same on the error the "
-                                "controller measures (its estimate against the reference)",
-                                f"last {_fmt_mm(ml)}, first {_fmt_mm(mf)}; estimate bias "
-                                f"{_fmt_bias(m)}{_trips(m)}",
-                                bool(ml <= 0.01 and ml <= 0.5 * mf
-                                     and m["supervisor_trips"] == 0)))
+            claims.append(_measured_claim(f"Fig. 15, {label}", m,
+                                          lambda last, first: last <= 0.01
+                                          and last <= 0.5 * first))
         figs["fig15"] = str(fg.fig15(runs, labels, out_dir / "fig15.png", LEAD_IN_S))
         for r in runs:
             r.series = {}

@@ -192,7 +192,7 @@ def json_safe(obj: Any) -> Any:
     and infinities to ``None`` (a tripping NaN must still be recorded)."""
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
+    if isinstance(obj, list | tuple | set):
         return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return json_safe(obj.tolist())

@@ -80,7 +80,7 @@ class SimRigBase:
         self._max_sub = max(1, round(ic.max_catchup_s / ic.dt_sub_s))
         self.leak_scale = self.config.rig.leak_scale
         self.supply_on = True
-        self.p_supply_pa = self.config.rig.supply_kpa * 1e3 + P_ATM_PA
+        self.p_supply_pa = self._configured_supply_pa()
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -170,8 +170,12 @@ class SimRigBase:
         if self._t0 is not None and self._state is not RigState.UNCONFIGURED:
             self._catch_up()  # the old supply held until now
         self.supply_on = bool(on)
-        self.p_supply_pa = (self.config.rig.supply_kpa * 1e3 + P_ATM_PA if self.supply_on
-                            else self.config.gas.p_atm_pa)
+        self.p_supply_pa = (self._configured_supply_pa() if self.supply_on
+                            else self.config.gas.p_atm_pa)  # the plant's own atmosphere
+
+    def _configured_supply_pa(self) -> float:
+        """The supply pressure when open, Pa absolute."""
+        return self.config.rig.supply_kpa * 1e3 + P_ATM_PA
 
     def _leak_mult(self) -> float:
         """Current leakage multiplier: scale times wear since the start."""

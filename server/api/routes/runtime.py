@@ -77,13 +77,17 @@ def snapshot_message(snap: Snapshot, session_id: int | None, alarms_active: int)
         "supervisor": snap.supervisor,
         "loop": dataclasses.asdict(snap.loop),
         "game": snap.game,
-        "zeroing": snap.zeroing,
-        "task_pending": snap.task_pending,
-        "zeroing_supply_shut": snap.zeroing_supply_shut,
+        **_zeroing_fields(snap),
         "p_offset_kpa": None if snap.p_offset_pa is None
         else [float(p) / 1000.0 for p in snap.p_offset_pa],
         "alarms_active": alarms_active,
     }
+
+
+def _zeroing_fields(snap: Snapshot) -> dict[str, Any]:
+    """What the status and the stream both say about the transducers' zeroing."""
+    return {"zeroing": snap.zeroing, "task_pending": snap.task_pending,
+            "zeroing_supply_shut": snap.zeroing_supply_shut}
 
 
 def _refused(exc: Exception) -> HTTPException:
@@ -114,9 +118,7 @@ def runtime_status(runtime: RuntimeFacade, live: Any, settings: Any) -> dict[str
         "supervisor": snap.supervisor,
         "loop": dataclasses.asdict(snap.loop),
         "rig": settings.rig,
-        "zeroing": snap.zeroing,
-        "task_pending": snap.task_pending,
-        "zeroing_supply_shut": snap.zeroing_supply_shut,
+        **_zeroing_fields(snap),
     }
 
 
