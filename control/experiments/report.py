@@ -206,13 +206,20 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
             jobs.append((f"fig13_{f:g}hz_p0_50kpa", base.replace(
                 task={"frequency_hz": f}, run={"duration_s": max(p.force_s / 2, 20.0 / f)},
                 controller={"p0_margin_kpa": 50.0}), True))
+    # Figs. 14 and 15 start from the device+arm prior; the full plan runs them again
+    # from a_hat = 0, the paper's start (no figure kept).
+    starts = ("", FROM_ZERO) if not p.quick else ("",)
     base = _base("fig14_position_sine").replace(run={"duration_s": p.sine_s})
-    for f in p.sine_hz:
-        jobs.append((f"fig14_{f:g}hz", base.replace(task={"frequency_hz": f}), True))
+    for start in starts:
+        for f in p.sine_hz:
+            jobs.append((f"fig14_{f:g}hz{start}", _start(base, start).replace(
+                task={"frequency_hz": f}), not start))
     base = _base("fig15_min_jerk").replace(run={"duration_s": p.minjerk_s})
-    for attached in (False, True):
-        jobs.append((f"fig15_{'arm' if attached else 'no_arm'}",
-                     base.replace(patient={"attached": attached}), True))
+    for start in starts:
+        for attached, _ in FIG15_RUNS:
+            jobs.append((_fig15_key(attached) + start,
+                         _start(base, start).replace(patient={"attached": attached}),
+                         not start))
     base = _base("leakage_hold").replace(run={"duration_s": p.hold_s})
     for on in (True, False):
         jobs.append((f"leak_adaptation_{'on' if on else 'off'}",
@@ -236,6 +243,23 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
                     changes[table]["attached"] = True
                 jobs.append((_harsh_key(pname, lv), base.replace(**changes), False))
     return jobs
+
+
+#: Key suffix of the runs whose adaptive weights start at zero, as in the paper, and
+#: what their rows add to the claim.
+FROM_ZERO = "_from_zero"
+FROM_ZERO_NOTE = " (a_hat starting at zero, the paper's start)"
+#: Fig. 15's two runs: the patient's arm attached or not, and their labels.
+FIG15_RUNS = ((False, "orthosis only"), (True, "with a relaxed arm"))
+
+
+def _start(s: Scenario, start: str) -> Scenario:
+    """``s`` as it is, or with a_hat starting at zero for the ``FROM_ZERO`` runs."""
+    return s.replace(controller={"prior": "none"}) if start == FROM_ZERO else s
+
+
+def _fig15_key(attached: bool) -> str:
+    return f"fig15_{'arm' if attached else 'no_arm'}"
 
 
 def _fig12_key(f: float, on: bool) -> str:
@@ -371,43 +395,59 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
         for f in p.sine_hz:
             r = R.get(f"fig14_{f:g}hz")
             runs.append(r)
-            m = r.metrics
-            first, last = m["rms_error_first_m"], m["rms_error_last_m"]
-            claims.append(Claim(f"Fig. 14, {f:g} Hz", "last-2-s RMS error at most a third of "
-                                "the first-10-s error",
-                                f"last {_fmt_mm(last)}, first {_fmt_mm(first)} "
-                                f"(ratio {last / first:.2f}){_trips(m)}",
-                                bool(last <= first / 3 and m["supervisor_trips"] == 0)))
-            if f == 2.0:
-                claims.append(Claim("Fig. 14, 2 Hz", "last-2-s RMS error at most 5 mm",
-                                    _fmt_mm(last), bool(last <= 0.005)))
-            claims.append(_measured_claim(f"Fig. 14, {f:g} Hz", m,
-                                          lambda last, first: last <= first / 3))
+            fig14_claims(f"Fig. 14, {f:g} Hz", r.metrics, f == 2.0)
+        for f in p.sine_hz:
+            if f"fig14_{f:g}hz{FROM_ZERO}" in R.results:
+                fig14_claims(f"Fig. 14, {f:g} Hz, a_hat from 0",
+                             R.get(f"fig14_{f:g}hz{FROM_ZERO}").metrics, False,
+                             FROM_ZERO_NOTE)
         figs["fig14"] = str(fg.fig14(runs, p.sine_hz, out_dir / "fig14.png", LEAD_IN_S))
         for r in runs:
             r.series = {}
 
+    def fig14_claims(title: str, m: dict[str, Any], five_mm: bool, note: str = "") -> None:
+        first, last = m["rms_error_first_m"], m["rms_error_last_m"]
+        claims.append(Claim(title, "last-2-s RMS error at most a third of the first-10-s "
+                            f"error{note}",
+                            f"last {_fmt_mm(last)}, first {_fmt_mm(first)} "
+                            f"(ratio {last / first:.2f}){_trips(m)}",
+                            bool(last <= first / 3 and m["supervisor_trips"] == 0)))
+        if five_mm:
+            claims.append(Claim(title, "last-2-s RMS error at most 5 mm", _fmt_mm(last),
+                                bool(last <= 0.005)))
+        if not note:  # the variants are judged on the truth alone
+            claims.append(_measured_claim(title, m, lambda last, first: last <= first / 3))
+
     # ---------------------------------------------------------------- Fig. 15
     def exp_fig15() -> None:
-        runs, labels = [], []
-        for attached, label in ((False, "orthosis only"), (True, "with a relaxed arm")):
-            r = R.get(f"fig15_{'arm' if attached else 'no_arm'}")
+        runs = []
+        for attached, label in FIG15_RUNS:
+            r = R.get(_fig15_key(attached))
             runs.append(r)
-            labels.append(label)
-            m = r.metrics
-            first, last = m["rms_error_first_m"], m["rms_error_last_m"]
-            claims.append(Claim(f"Fig. 15, {label}", "last-20-s RMS error at most 1 cm and "
-                                "well below (at most half) the first-20-s error",
-                                f"last {_fmt_mm(last)}, first {_fmt_mm(first)}, max last "
-                                f"{_fmt_mm(m['max_error_last_m'])}{_trips(m)}",
-                                bool(last <= 0.01 and last <= 0.5 * first
-                                     and m["supervisor_trips"] == 0)))
-            claims.append(_measured_claim(f"Fig. 15, {label}", m,
-                                          lambda last, first: last <= 0.01
-                                          and last <= 0.5 * first))
-        figs["fig15"] = str(fg.fig15(runs, labels, out_dir / "fig15.png", LEAD_IN_S))
+            fig15_claims(f"Fig. 15, {label}", r.metrics)
+        for attached, label in FIG15_RUNS:
+            key = _fig15_key(attached) + FROM_ZERO
+            if key in R.results:
+                fig15_claims(f"Fig. 15, {label}, a_hat from 0", R.get(key).metrics,
+                             FROM_ZERO_NOTE)
+        figs["fig15"] = str(fg.fig15(runs, [label for _, label in FIG15_RUNS],
+                                     out_dir / "fig15.png", LEAD_IN_S))
         for r in runs:
             r.series = {}
+
+    def fig15_claims(title: str, m: dict[str, Any], note: str = "") -> None:
+        def held(last: float, first: float) -> bool:
+            return last <= 0.01 and last <= 0.5 * first
+
+        first, last = m["rms_error_first_m"], m["rms_error_last_m"]
+        claims.append(Claim(title, "last-20-s RMS error at most 1 cm and well below (at most "
+                            f"half) the first-20-s error{note}",
+                            f"last {_fmt_mm(last)}, first {_fmt_mm(first)} (ratio "
+                            f"{last / first:.2f}), max last "
+                            f"{_fmt_mm(m['max_error_last_m'])}{_trips(m)}",
+                            bool(held(last, first) and m["supervisor_trips"] == 0)))
+        if not note:
+            claims.append(_measured_claim(title, m, held))
 
     # ---------------------------------------------------------------- leakage
     def exp_leak() -> None:

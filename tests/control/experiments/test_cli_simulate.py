@@ -59,3 +59,17 @@ def test_quick_plan_is_shorter_and_skips_the_harsh_sweep():
     assert q.sine_s < f.sine_s and q.reach_s < f.reach_s
     # the quick windows still fit: 10 s + 2 s for Fig. 14, 20 s + 20 s for Fig. 15
     assert q.sine_s >= 12.0 and q.minjerk_s >= 40.0
+
+
+def test_full_plan_also_runs_figs_14_and_15_from_the_papers_start():
+    full = {key: sc for key, sc, _keep in report._jobs(report.plan(False))}
+    quick = {key for key, _sc, _keep in report._jobs(report.plan(True))}
+    zero = sorted(k for k in full if k.endswith(report.FROM_ZERO))
+    assert zero == ["fig14_0.5hz_from_zero", "fig14_1hz_from_zero", "fig14_2hz_from_zero",
+                    "fig15_arm_from_zero", "fig15_no_arm_from_zero"]
+    for key in zero:
+        base = full[key.removesuffix(report.FROM_ZERO)]
+        assert full[key].controller["prior"] == "none"
+        assert base.controller["prior"] == "device+arm"
+        assert full[key].task == base.task and full[key].patient == base.patient
+    assert not any(k.endswith(report.FROM_ZERO) for k in quick)
