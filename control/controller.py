@@ -77,6 +77,7 @@ _FIELDS: dict[str, int] = {
     "fA_d": 4,
     "fB_d": 4,
     "mdot": 8,
+    "p_filt": 8,  # chamber pressures after the pre-filter, Pa absolute, channel order
 }
 _OFF: dict[str, tuple[int, int]] = {}
 _o = 0
@@ -88,7 +89,8 @@ STATE_SIZE = _o
 STATE_OFFSETS = _OFF
 del _o, _name, _w
 # The kernel reads the layout by fixed offsets: keep them in step with _FIELDS.
-assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8 and _OFF["mdot"][1] == STATE_SIZE
+assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8
+assert _OFF["p_filt"] == (_OFF["q"][0] + 52, STATE_SIZE)
 
 
 def _view(name: str, shape: tuple[int, ...] | None = None) -> property:
@@ -121,6 +123,7 @@ class ControllerState:
     f_des = _view("f_des")
     f_meas = _view("f_meas")
     mdot = _view("mdot")
+    p_filt = _view("p_filt")
     #: The baselines computed beside the estimator from the same samples (Fig. 10):
     #: the 50 Hz Butterworth position and the raw (unfiltered) position, (4,) each.
     x_butterworth = property(lambda self: self.vec[_OFF["bw"][0] + 2 : _OFF["bw"][1] : 3])
@@ -320,6 +323,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[38] = phys.K_AIR
     v[39] = phys.R_AIR_J_KG_K
     v[40] = phys.T_AIR_K
+    v[41] = g.p_filter_hz
     v[44:52] = kw["pots"] if kw.get("pots") is not None else pot_calibration(None)
     return v
 
@@ -541,6 +545,9 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     a_hat = S[a0 : a0 + 360]
     l0 = a0 + 360
     o = l0 + 8
+    # the pressures the force law sees, low-passed (ControllerGains.p_filter_hz; 0 = raw)
+    p_pa = force.pressure_prefilter(S[o + 52 : o + 52 + n_ch], p_pa[:n_ch], k[41], dt)
+    N[o + 52 : o + 52 + n_ch] = p_pa
     N[o : o + 4] = q
     N[o + 4 : o + 8] = x_hat
     N[o + 8 : o + 12] = xd_hat

@@ -188,6 +188,9 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
     base = _base("fig11_effort").replace(run={"duration_s": p.effort_s})
     for est in ("kalman", "butterworth"):
         jobs.append((f"fig11_{est}", base.replace(controller={"estimator": est}), True))
+        # again with the raw pressures of the paper's force law (no pre-filter)
+        jobs.append((f"fig11_{est}{RAW_P}", base.replace(
+            controller={"estimator": est, "p_filter_hz": 0.0}), False))
     base = _base("fig12_force_smoothing").replace(run={"duration_s": p.force_s})
     for f in p.fig12_hz:
         for on in (False, True):
@@ -249,6 +252,8 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
 #: what their rows add to the claim.
 FROM_ZERO = "_from_zero"
 FROM_ZERO_NOTE = " (a_hat starting at zero, the paper's start)"
+#: Key suffix of the Fig. 11 runs whose force law acts on the raw pressure readings.
+RAW_P = "_raw_pressure"
 #: Fig. 15's two runs: the patient's arm attached or not, and their labels.
 FIG15_RUNS = ((False, "orthosis only"), (True, "with a relaxed arm"))
 
@@ -330,10 +335,15 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
     def exp_fig11() -> None:
         rk, rb = R.get("fig11_kalman"), R.get("fig11_butterworth")
         figs["fig11"] = str(fg.fig11(rb, rk, out_dir / "fig11.png"))
-        ek, eb = rk.metrics["control_effort_v_s"], rb.metrics["control_effort_v_s"]
-        claims.append(Claim("Fig. 11", "control effort with Kalman at most half of that with "
-                            "Butterworth", f"{ek:.1f} V/s vs {eb:.1f} V/s (ratio {ek / eb:.2f})",
-                            bool(ek <= 0.5 * eb)))
+        for title, note, suffix in (("Fig. 11", "", ""),
+                                    ("Fig. 11, raw pressures", " (the paper's force law: no "
+                                     "pressure pre-filter)", RAW_P)):
+            ek = R.get(f"fig11_kalman{suffix}").metrics["control_effort_v_s"]
+            eb = R.get(f"fig11_butterworth{suffix}").metrics["control_effort_v_s"]
+            claims.append(Claim(title, "control effort with Kalman at most half of that with "
+                                f"Butterworth{note}",
+                                f"{ek:.1f} V/s vs {eb:.1f} V/s (ratio {ek / eb:.2f})",
+                                bool(ek <= 0.5 * eb)))
 
     # ---------------------------------------------------------------- Figs. 12 and 13
     force_runs: dict[tuple[float, bool], Any] = {}

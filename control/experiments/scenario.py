@@ -135,6 +135,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "N/(m s^-1 s)", 0.0, 1e7),
         "p0_margin_kpa": Key("float", None, "least chamber pressure above atmosphere, the "
                              "f_0 of eq. (13) (default: the controller's)", "kPa", 0.0, 500.0),
+        "p_filter_hz": Key("float", None, "cut-off of the low-pass on the chamber pressures "
+                           "the force law uses, 0 = raw readings as in the paper (default: "
+                           "the controller's)", "Hz", 0.0, 500.0),
         "prior": Key("str", "device+arm", "where a_hat starts: the device's calibration plus "
                      "the arm weight, the device's alone, or zero (the paper)",
                      choices=("device+arm", "device", "none")),
@@ -397,6 +400,7 @@ GAIN_KEYS: dict[str, tuple[str, int]] = {
     "gamma": ("Gamma_inv", 3),
     "forgetting_s": ("tau_f_s", 0),
     "p0_margin_kpa": ("p_0_margin_pa", 0),
+    "p_filter_hz": ("p_filter_hz", 0),
 }
 #: Scenario units -> the controller's SI units, for the keys that differ.
 _GAIN_SCALE = {"p0_margin_kpa": 1e3}

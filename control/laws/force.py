@@ -30,6 +30,7 @@ __all__ = [
     "interleave",
     "leak_update",
     "mass_flows",
+    "pressure_prefilter",
 ]
 
 
@@ -111,6 +112,46 @@ def chamber_volumes(
         Vd_A[i] = a_A_m2[i] * ldot_m_s[i]
         Vd_B[i] = -a_B_m2[i] * ldot_m_s[i]
     return V_A, V_B, Vd_A, Vd_B
+
+
+@numba.njit(cache=True, error_model="numpy")
+def pressure_prefilter(
+    p_prev_pa: np.ndarray, p_pa: np.ndarray, cutoff_hz: float, dt: float
+) -> np.ndarray:
+    """First-order low-pass of the chamber pressures before the force law (not in the paper).
+
+    Eqs. (17)-(19) act on every sample's measured pressure. Near atmosphere the inverse
+    valve map of eq. (24) has a large gain (little exhaust flow per volt), so a chamber
+    at its floor ``f_0`` turns transducer noise into spool chatter; this filter takes
+    the noise out above ``cutoff_hz`` at the price of its phase lag,
+    ``atan(f / cutoff_hz)`` at frequency ``f``.
+
+    Parameters
+    ----------
+    p_prev_pa
+        The filter's previous output, Pa absolute; an entry that is not a positive
+        number (a fresh state) starts the filter at the new reading.
+    p_pa
+        The new pressure readings, Pa absolute.
+    cutoff_hz
+        Cut-off frequency, Hz; 0 passes ``p_pa`` through (the paper's law).
+    dt
+        Sample period, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        The filtered pressures, Pa absolute, shape of ``p_pa``.
+    """
+    out = p_pa.copy()
+    if cutoff_hz <= 0.0:
+        return out
+    beta = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * dt)
+    for i in range(p_pa.shape[0]):
+        prev = p_prev_pa[i]
+        if prev > 0.0:  # false for NaN too: a fresh or faulted state restarts
+            out[i] = prev + beta * (p_pa[i] - prev)
+    return out
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from control import controller as ctl
 from control.laws import kinematics
@@ -36,3 +37,28 @@ def test_resync_moves_every_estimated_position_and_keeps_the_rest() -> None:
     for name in ("a_hat", "leak_hat", "F_des", "f_des", "xd_hat"):
         assert np.array_equal(getattr(new, name), getattr(state, name)), name
     assert state.x_hat[0] != new.x_hat[0]  # the old state was not changed
+
+
+def _hold(state: ctl.ControllerState, params: ctl.ControllerParams,
+          reading: Reading) -> ctl.ControllerState:
+    from control.runtime.tasks import Reference, RefMode
+
+    ref = Reference(RefMode.POSITION, state.x_hat.copy(), np.zeros(4), np.zeros(4))
+    return ctl.step(reading, ref, state, params, 1e-3)[1]
+
+
+def test_force_law_sees_prefiltered_pressures_and_raw_ones_at_0_hz() -> None:
+    q0 = np.asarray(geo.Q_WORK, dtype=float)
+    steady = _reading(q0)
+    spike = _reading(q0)
+    spike.p_chamber_pa[0] += 10e3  # one sample 10 kPa high on cylinder 0's cap side
+    for hz in (50.0, 0.0):
+        params = ctl.update_params(ctl.ControllerParams.build("arm"), {"p_filter_hz": hz})
+        s0 = _hold(ctl.initial_state(params, steady), params, steady)
+        assert np.array_equal(s0.p_filt, steady.p_chamber_pa)  # started at the reading
+        s1 = _hold(s0, params, spike)
+        beta = 1.0 - np.exp(-2 * np.pi * hz * 1e-3) if hz else 1.0
+        assert s1.p_filt[0] - s0.p_filt[0] == pytest.approx(10e3 * beta)
+        # the measured force the law acts on moves by the filtered step only
+        a_A = params.cylinders[0].area_a_m2
+        assert s1.f_meas[0] - s0.f_meas[0] == pytest.approx(10e3 * beta * a_A)

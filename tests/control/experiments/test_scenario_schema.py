@@ -111,3 +111,8 @@ def test_shipped_scenarios_all_validate():
     assert len(files) >= 10
     for f in files:
         sc.load_scenario(f)
+
+
+def test_docs_scenarios_md_holds_the_schema_as_the_code_has_it():
+    doc = (Path(__file__).parents[3] / "docs" / "scenarios.md").read_text()
+    assert sc.schema_table().strip() in doc

@@ -16,6 +16,7 @@ from control.laws.force import (
     interleave,
     leak_update,
     mass_flows,
+    pressure_prefilter,
 )
 from control.params.gains import leak_phi_for_bandwidth
 from control.params.physical import K_AIR, P_ATM_PA, R_AIR_J_KG_K, T_AIR_K
@@ -275,3 +276,46 @@ def test_bench_cases_run() -> None:
     for name, fn in bench_cases():
         assert name.startswith("force.")
         fn()
+
+
+def test_pressure_prefilter_is_a_first_order_low_pass():
+    dt, fc = 1e-3, 50.0
+    p0, p1 = np.full(2, 1.1e5), np.full(2, 2.1e5)
+    # a fresh state (zeros, or NaN after a fault) starts at the reading; 0 Hz is raw
+    assert np.array_equal(pressure_prefilter(np.zeros(2), p1, fc, dt), p1)
+    assert np.array_equal(pressure_prefilter(np.full(2, np.nan), p1, fc, dt), p1)
+    assert np.array_equal(pressure_prefilter(p0, p1, 0.0, dt), p1)
+    # a step reaches 1 - 1/e of its height one time constant, 1 / (2 pi fc), later
+    y = p0
+    n = round(1.0 / (2 * np.pi * fc * dt))
+    for _ in range(n):
+        y = pressure_prefilter(y, p1, fc, dt)
+    frac = (y - p0) / (p1 - p0)
+    assert np.allclose(frac, 1.0 - np.exp(-2 * np.pi * fc * dt * n))
+    assert 0.55 < frac[0] < 0.7
+
+
+def test_pressure_prefilter_gain_and_lag_at_20_hz_and_on_white_noise():
+    dt, fc, f = 1e-3, 50.0, 20.0
+    t = np.arange(0.0, 2.0, dt)
+    x = 2e5 + 1e4 * np.sin(2 * np.pi * f * t)
+    rng = np.random.default_rng(3)
+    noise = 700.0 * rng.standard_normal(t.size)
+    y, yn = np.empty_like(t), np.empty_like(t)
+    prev, prevn = np.zeros(1), np.zeros(1)
+    for i in range(t.size):
+        prev = pressure_prefilter(prev, x[i : i + 1], fc, dt)
+        prevn = pressure_prefilter(prevn, 2e5 + noise[i : i + 1], fc, dt)
+        y[i], yn[i] = prev[0], prevn[0]
+    keep = t > 0.5
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t),
+                             np.ones_like(t)])[keep]
+    a, b, _ = np.linalg.lstsq(basis, y[keep], rcond=None)[0]
+    lag_deg = np.degrees(np.arctan2(-b, a))
+    # one pole: gain 1 / sqrt(1 + (f / fc)^2), lag atan(f / fc), plus half a sample
+    # of the discrete filter
+    assert np.hypot(a, b) / 1e4 == pytest.approx(1 / np.hypot(1, f / fc), rel=0.03)
+    assert lag_deg == pytest.approx(np.degrees(np.arctan(f / fc)), abs=4.0)
+    # white noise: std falls to sqrt(beta / (2 - beta)) of its own
+    beta = 1 - np.exp(-2 * np.pi * fc * dt)
+    assert np.std(yn[keep]) / 700.0 == pytest.approx(np.sqrt(beta / (2 - beta)), rel=0.1)
