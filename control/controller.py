@@ -545,9 +545,6 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     a_hat = S[a0 : a0 + 360]
     l0 = a0 + 360
     o = l0 + 8
-    # the pressures the force law sees, low-passed (ControllerGains.p_filter_hz; 0 = raw)
-    p_pa = force.pressure_prefilter(S[o + 52 : o + 52 + n_ch], p_pa[:n_ch], k[41], dt)
-    N[o + 52 : o + 52 + n_ch] = p_pa
     N[o : o + 4] = q
     N[o + 4 : o + 8] = x_hat
     N[o + 8 : o + 12] = xd_hat
@@ -598,16 +595,28 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
         fd[0] = ref_vec[13]
     N[o + 24 : o + 28] = f_d
     N[o + 28 : o + 32] = fd
-    # --- chamber forces (eq. 13 / 26), measured forces, volumes -------------------
+    # --- volumes (eq. 15) and the pressures the force law sees ----------------------
+    n = n_cyl
+    aA = cyl[0]
+    aB = cyl[1]
+    if is_arm:
+        ld = kinematics.cylinder_rates(J_e, J_c, xd_hat)
+        lc = ln
+    else:
+        ld, lc = ld[:n], lc[:n]
+        lc[:] = cyl[2] + k[37]  # the bench's rod is held
+    VA, VB, VdA, VdB = force.chamber_volumes(lc, ld, cyl[2], cyl[3], aA, aB, cyl[4], cyl[5])
+    # low-passed, with the piston's compression predicted (p_filter_hz; 0 = raw readings)
+    p_pa = force.pressure_prefilter(S[o + 52 : o + 52 + n_ch], p_pa[:n_ch], VA, VB, VdA,
+                                    VdB, k[38], k[41], dt)
+    N[o + 52 : o + 52 + n_ch] = p_pa
+    # --- chamber forces (eq. 13 / 26), measured forces --------------------------------
     if mode == 0:
         N[o + 44 : o + 52] = 0.0
         for c in range(n_cyl):
             N[o + 32 + c] = p_pa[2 * c] * cyl[0, c] - p_pa[2 * c + 1] * cyl[1, c] - (
                 k[35] * (cyl[0, c] - cyl[1, c]))
         return N, u[:n_ch]
-    n = n_cyl
-    aA = cyl[0]
-    aB = cyl[1]
     f_atm = k[35] * (aA - aB)  # atmosphere on the exposed rod (eq. 12)
     # f_0: the least chamber force, a pressure margin above atmosphere on the rod side
     # (eq. 13; ControllerGains.p_0_margin_pa); the cap side's least force is f_0 + f_atm.
@@ -619,14 +628,8 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
         fA_d, fB_d, fdA_d, fdB_d = chambers.desired_chamber_forces_unsmoothed(
             f_d[:n], fd[:n], f_0, f_atm)
     fA, fB = force.chamber_forces_from_pressure(p_pa[: 2 * n], aA, aB)
-    if is_arm:
-        ld = kinematics.cylinder_rates(J_e, J_c, xd_hat)
-        coupling = kinematics.cylinder_rates(J_e, J_c, s)  # J_c J_e^-1 s (eq. 17)
-        lc = ln
-    else:
-        ld, coupling, lc = ld[:n], coupling[:n], lc[:n]
-        lc[:] = cyl[2] + k[37]  # the bench's rod is held
-    VA, VB, VdA, VdB = force.chamber_volumes(lc, ld, cyl[2], cyl[3], aA, aB, cyl[4], cyl[5])
+    # J_c J_e^-1 s of eq. (17); the bench has no position loop
+    coupling = kinematics.cylinder_rates(J_e, J_c, s) if is_arm else coupling[:n]
     lA = S[l0 : l0 + 2 * n : 2]
     lB = S[l0 + 1 : l0 + 2 * n : 2]
     Psi, Omega, Phi_l = Psi[:n], Omega[:n], Phi_l[:n]

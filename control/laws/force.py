@@ -116,32 +116,50 @@ def chamber_volumes(
 
 @numba.njit(cache=True, error_model="numpy")
 def pressure_prefilter(
-    p_prev_pa: np.ndarray, p_pa: np.ndarray, cutoff_hz: float, dt: float
+    p_prev_pa: np.ndarray,
+    p_pa: np.ndarray,
+    V_A_m3: np.ndarray,
+    V_B_m3: np.ndarray,
+    Vdot_A_m3_s: np.ndarray,
+    Vdot_B_m3_s: np.ndarray,
+    k: float,
+    cutoff_hz: float,
+    dt: float,
 ) -> np.ndarray:
-    """First-order low-pass of the chamber pressures before the force law (not in the paper).
+    """Chamber pressures for the force law: the readings low-passed, the piston's
+    compression predicted (not in the paper).
 
     Eqs. (17)-(19) act on every sample's measured pressure. Near atmosphere the inverse
     valve map of eq. (24) has a large gain (little exhaust flow per volt), so a chamber
-    at its floor ``f_0`` turns transducer noise into spool chatter; this filter takes
-    the noise out above ``cutoff_hz`` at the price of its phase lag,
-    ``atan(f / cutoff_hz)`` at frequency ``f``.
+    at its floor ``f_0`` turns transducer noise into spool chatter. Each channel is
+    therefore predicted one sample ahead by eq. (14) without valve or leak flow,
+    ``p' = -k (V' / V) p`` (the compression the piston's own motion causes, from the
+    estimated cylinder velocity), and corrected towards the new reading by
+    ``beta = 1 - exp(-2 pi cutoff_hz dt)``. Noise and the valve's effect pass as through
+    a first-order low-pass at ``cutoff_hz`` (lag ``atan(f / cutoff_hz)``); the
+    compression, which a plain low-pass would also delay, is followed without lag.
 
     Parameters
     ----------
     p_prev_pa
-        The filter's previous output, Pa absolute; an entry that is not a positive
-        number (a fresh state) starts the filter at the new reading.
+        The previous output, Pa absolute, channel order (``2i`` cap side, ``2i + 1`` rod
+        side of cylinder ``i``); an entry that is not a positive number (a fresh or
+        faulted state) starts that channel at its reading.
     p_pa
-        The new pressure readings, Pa absolute.
+        The new readings, Pa absolute, channel order.
+    V_A_m3, V_B_m3, Vdot_A_m3_s, Vdot_B_m3_s
+        Chamber volumes and their rates per cylinder (:func:`chamber_volumes`).
+    k
+        Ratio of specific heats.
     cutoff_hz
-        Cut-off frequency, Hz; 0 passes ``p_pa`` through (the paper's law).
+        Cut-off of the correction, Hz; 0 passes ``p_pa`` through (the paper's law).
     dt
         Sample period, s.
 
     Returns
     -------
     numpy.ndarray
-        The filtered pressures, Pa absolute, shape of ``p_pa``.
+        The pressures the force law uses, Pa absolute, shape of ``p_pa``.
     """
     out = p_pa.copy()
     if cutoff_hz <= 0.0:
@@ -149,8 +167,13 @@ def pressure_prefilter(
     beta = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * dt)
     for i in range(p_pa.shape[0]):
         prev = p_prev_pa[i]
-        if prev > 0.0:  # false for NaN too: a fresh or faulted state restarts
-            out[i] = prev + beta * (p_pa[i] - prev)
+        if prev > 0.0:  # false for NaN too
+            c = i // 2
+            if i % 2 == 0:
+                pred = prev * (1.0 - dt * k * Vdot_A_m3_s[c] / V_A_m3[c])
+            else:
+                pred = prev * (1.0 - dt * k * Vdot_B_m3_s[c] / V_B_m3[c])
+            out[i] = pred + beta * (p_pa[i] - pred)
     return out
 
 

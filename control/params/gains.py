@@ -183,14 +183,15 @@ class ControllerGains:
     #: f_dot^d in eq. (17), Hz: 30 Hz keeps the feedforward inside the force loop's
     #: bandwidth and the 1 kHz difference noise out.
     fdot_cutoff_hz: float = 30.0
-    #: Cut-off of the first-order filter on the chamber pressures the force law uses
-    #: (:func:`control.laws.force.pressure_prefilter`), Hz; 0 = the paper's raw
-    #: readings. 100 Hz puts the pole at six times the force loop's Omega (16 Hz), where
-    #: it costs 11 deg at the paper's 20 Hz force bandwidth. Measured on the simulated
-    #: rig (docs/reproduction.md, "Where the effort comes from"): the spool chatter of
-    #: Fig. 11 falls 2.5 times, the 2 Hz sine of Fig. 14 ends 4 % worse. A lower cut-off
-    #: trades more of the second for the first (50 Hz: 4.4 times, 10 %).
-    p_filter_hz: float = 100.0
+    #: Cut-off of the pressure pre-filter, Hz (:func:`control.laws.force.pressure_prefilter`:
+    #: the readings low-passed, the piston's compression predicted); 0 = the paper's raw
+    #: readings. 50 Hz is the "common filter choice for control applications" of the
+    #: paper's section 4.1; it costs 22 deg at the paper's 20 Hz force bandwidth on the
+    #: bench, where the rod is held. Measured on the simulated rig (docs/reproduction.md,
+    #: "Where the effort comes from"): the spool chatter of Fig. 11 falls 4.4 times and
+    #: the 2 Hz sine of Fig. 14 tracks as on raw pressures; without the prediction, a
+    #: plain low-pass at 50 Hz made that sine end 10 % worse.
+    p_filter_hz: float = 50.0
 
     def __post_init__(self) -> None:
         vectors = {"Lambda": 4, "K_P": 4, "K_D": 4, "Gamma_inv": 3, "a_max_n": 3, "K_e": 3}

@@ -52,13 +52,13 @@ def test_force_law_sees_prefiltered_pressures_and_raw_ones_at_0_hz() -> None:
     steady = _reading(q0)
     spike = _reading(q0)
     spike.p_chamber_pa[0] += 10e3  # one sample 10 kPa high on cylinder 0's cap side
-    for hz in (50.0, 0.0):
+    for hz in (50.0, 0.0):  # the default, and the paper's raw readings
         params = ctl.update_params(ctl.ControllerParams.build("arm"), {"p_filter_hz": hz})
         s0 = _hold(ctl.initial_state(params, steady), params, steady)
         assert np.array_equal(s0.p_filt, steady.p_chamber_pa)  # started at the reading
         s1 = _hold(s0, params, spike)
         beta = 1.0 - np.exp(-2 * np.pi * hz * 1e-3) if hz else 1.0
-        assert s1.p_filt[0] - s0.p_filt[0] == pytest.approx(10e3 * beta)
+        assert s1.p_filt[0] - s0.p_filt[0] == pytest.approx(10e3 * beta, rel=1e-3)
         # the measured force the law acts on moves by the filtered step only
         a_A = params.cylinders[0].area_a_m2
-        assert s1.f_meas[0] - s0.f_meas[0] == pytest.approx(10e3 * beta * a_A)
+        assert s1.f_meas[0] - s0.f_meas[0] == pytest.approx(10e3 * beta * a_A, rel=1e-3)

@@ -35,8 +35,6 @@ def test_fig10_kalman_less_noisy_and_less_delayed_than_butterworth():
     assert k["velocity_lag_ms"] < b["velocity_lag_ms"]
 
 
-@_not_yet("measured effort ratio 0.65 (118 vs 181 V/s in the full run; 0.88 on raw "
-          "pressures)")
 def test_fig11_kalman_effort_at_most_half_of_butterworth():
     base = {"task": {"kind": "position_sine", "amplitude_m": 0.025, "frequency_hz": 1.0},
             "run": {"duration_s": 8.0}}
@@ -46,9 +44,9 @@ def test_fig11_kalman_effort_at_most_half_of_butterworth():
 
 
 @pytest.mark.parametrize("f_hz", [
-    pytest.param(0.5, marks=_not_yet("measured last/first 1.02 (3.19 / 3.12 mm): friction "
+    pytest.param(0.5, marks=_not_yet("measured last/first 1.00 (2.98 / 2.98 mm): friction "
                                      "floor, and little to learn at 0.5 Hz")),
-    pytest.param(1.0, marks=_not_yet("measured last/first 0.54 (2.90 / 5.37 mm): the "
+    pytest.param(1.0, marks=_not_yet("measured last/first 0.50 (2.59 / 5.19 mm): the "
                                      "cylinders' Coulomb friction")),
     2.0,
 ])
@@ -64,8 +62,8 @@ def test_fig14_sine_error_falls_to_a_third_and_under_5_mm_at_2_hz(f_hz):
 
 
 @pytest.mark.parametrize("attached", [
-    pytest.param(False, marks=_not_yet("measured last 9.09 mm, 0.71 of the first 20 s")),
-    pytest.param(True, marks=_not_yet("measured last 9.84 mm, 0.68 of the first 20 s")),
+    pytest.param(False, marks=_not_yet("measured last 8.66 mm, 0.71 of the first 20 s")),
+    pytest.param(True, marks=_not_yet("measured last 9.60 mm, 0.69 of the first 20 s")),
 ])
 def test_fig15_min_jerk_error_under_1_cm_and_half_the_first_20_s(attached):
     # the paper's 90 s: the claim compares seconds 70-90 with the first 20

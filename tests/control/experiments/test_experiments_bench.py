@@ -32,7 +32,7 @@ def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
 @pytest.mark.parametrize(
     "f_hz",
     [1.0, 4.0, 10.0, pytest.param(20.0, marks=pytest.mark.xfail(
-        reason="measured amplitude ratio 0.76 (lag 32 deg) at 20 Hz", strict=True,
+        reason="measured amplitude ratio 0.78 (lag 35 deg) at 20 Hz", strict=True,
         raises=AssertionError))],
 )
 def test_fig13_force_tracked_within_the_paper_bounds(f_hz):

@@ -278,18 +278,25 @@ def test_bench_cases_run() -> None:
         fn()
 
 
-def test_pressure_prefilter_is_a_first_order_low_pass():
+def _still(n: int = 1):
+    """Volumes of ``n`` cylinders at rest: the pre-filter is a plain low-pass."""
+    return np.full(n, 2e-4), np.full(n, 2e-4), np.zeros(n), np.zeros(n)
+
+
+def test_pressure_prefilter_is_a_first_order_low_pass_when_nothing_moves():
     dt, fc = 1e-3, 50.0
     p0, p1 = np.full(2, 1.1e5), np.full(2, 2.1e5)
+    vols = _still()
     # a fresh state (zeros, or NaN after a fault) starts at the reading; 0 Hz is raw
-    assert np.array_equal(pressure_prefilter(np.zeros(2), p1, fc, dt), p1)
-    assert np.array_equal(pressure_prefilter(np.full(2, np.nan), p1, fc, dt), p1)
-    assert np.array_equal(pressure_prefilter(p0, p1, 0.0, dt), p1)
+    assert np.array_equal(pressure_prefilter(np.zeros(2), p1, *vols, K_AIR, fc, dt), p1)
+    assert np.array_equal(pressure_prefilter(np.full(2, np.nan), p1, *vols, K_AIR, fc, dt),
+                          p1)
+    assert np.array_equal(pressure_prefilter(p0, p1, *vols, K_AIR, 0.0, dt), p1)
     # a step reaches 1 - 1/e of its height one time constant, 1 / (2 pi fc), later
     y = p0
     n = round(1.0 / (2 * np.pi * fc * dt))
     for _ in range(n):
-        y = pressure_prefilter(y, p1, fc, dt)
+        y = pressure_prefilter(y, p1, *vols, K_AIR, fc, dt)
     frac = (y - p0) / (p1 - p0)
     assert np.allclose(frac, 1.0 - np.exp(-2 * np.pi * fc * dt * n))
     assert 0.55 < frac[0] < 0.7
@@ -302,11 +309,12 @@ def test_pressure_prefilter_gain_and_lag_at_20_hz_and_on_white_noise():
     rng = np.random.default_rng(3)
     noise = 700.0 * rng.standard_normal(t.size)
     y, yn = np.empty_like(t), np.empty_like(t)
-    prev, prevn = np.zeros(1), np.zeros(1)
+    prev, prevn = np.zeros(2), np.zeros(2)
+    vols = _still()
     for i in range(t.size):
-        prev = pressure_prefilter(prev, x[i : i + 1], fc, dt)
-        prevn = pressure_prefilter(prevn, 2e5 + noise[i : i + 1], fc, dt)
-        y[i], yn[i] = prev[0], prevn[0]
+        prev = pressure_prefilter(prev, np.array([x[i], x[i]]), *vols, K_AIR, fc, dt)
+        prevn = pressure_prefilter(prevn, np.full(2, 2e5 + noise[i]), *vols, K_AIR, fc, dt)
+        y[i], yn[i] = prev[0], prevn[1]
     keep = t > 0.5
     basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t),
                              np.ones_like(t)])[keep]
@@ -319,3 +327,25 @@ def test_pressure_prefilter_gain_and_lag_at_20_hz_and_on_white_noise():
     # white noise: std falls to sqrt(beta / (2 - beta)) of its own
     beta = 1 - np.exp(-2 * np.pi * fc * dt)
     assert np.std(yn[keep]) / 700.0 == pytest.approx(np.sqrt(beta / (2 - beta)), rel=0.1)
+
+
+def test_pressure_prefilter_follows_the_pistons_compression_without_lag():
+    # a closed cap-side chamber squeezed at 0.1 m/s on a 5 cm bore, the rod side
+    # expanding: adiabatic, p V^k constant, about 0.5 kPa/ms on the cap side at the end
+    dt, fc, speed = 1e-3, 50.0, 0.1
+    a = np.pi / 4 * 0.05**2
+    t = np.arange(0.0, 0.3, dt)
+    V_A = 2.0e-4 - a * speed * t
+    V_B = 1.0e-4 + a * speed * t
+    p_true = 1.5e5 * np.array([(V_A[0] / V_A) ** K_AIR, (V_B[0] / V_B) ** K_AIR])
+    est, plain = np.zeros(2), np.zeros(2)
+    for i in range(t.size):
+        vols = (V_A[i : i + 1], V_B[i : i + 1], np.array([-a * speed]), np.array([a * speed]))
+        est = pressure_prefilter(est, p_true[:, i], *vols, K_AIR, fc, dt)
+        plain = pressure_prefilter(plain, p_true[:, i], *_still(), K_AIR, fc, dt)
+    rate = np.gradient(p_true, dt, axis=1)[:, -1]
+    # a plain low-pass trails a ramp by rate * tau (tau = 1 / (2 pi fc), less half a
+    # sample for the discrete filter); the prediction follows it
+    lag_plain = rate * (1 / (2 * np.pi * fc) - dt / 2)
+    assert plain - p_true[:, -1] == pytest.approx(-lag_plain, rel=0.1)
+    assert np.all(np.abs(est - p_true[:, -1]) < 0.05 * np.abs(lag_plain))
