@@ -78,6 +78,7 @@ _FIELDS: dict[str, int] = {
     "fB_d": 4,
     "mdot": 8,
     "p_filt": 8,  # chamber pressures after the pre-filter, Pa absolute, channel order
+    "pinned": 8,  # valves at a limit on the last tick: -1 exhaust, +1 supply, 0 between
 }
 _OFF: dict[str, tuple[int, int]] = {}
 _o = 0
@@ -90,7 +91,8 @@ STATE_OFFSETS = _OFF
 del _o, _name, _w
 # The kernel reads the layout by fixed offsets: keep them in step with _FIELDS.
 assert _OFF["a_hat"][0] == 28 and _OFF["q"][0] == 28 + N_A + 8
-assert _OFF["p_filt"] == (_OFF["q"][0] + 52, STATE_SIZE)
+assert _OFF["p_filt"] == (_OFF["q"][0] + 52, _OFF["q"][0] + 60)
+assert _OFF["pinned"] == (_OFF["q"][0] + 60, STATE_SIZE)
 
 
 def _view(name: str, shape: tuple[int, ...] | None = None) -> property:
@@ -124,6 +126,7 @@ class ControllerState:
     f_meas = _view("f_meas")
     mdot = _view("mdot")
     p_filt = _view("p_filt")
+    pinned = _view("pinned")
     #: The baselines computed beside the estimator from the same samples (Fig. 10):
     #: the 50 Hz Butterworth position and the raw (unfiltered) position, (4,) each.
     x_butterworth = property(lambda self: self.vec[_OFF["bw"][0] + 2 : _OFF["bw"][1] : 3])
@@ -324,6 +327,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[39] = phys.R_AIR_J_KG_K
     v[40] = phys.T_AIR_K
     v[41] = g.p_filter_hz
+    v[42] = g.exhaust_handover
     v[44:52] = kw["pots"] if kw.get("pots") is not None else pot_calibration(None)
     return v
 
@@ -613,6 +617,7 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     # --- chamber forces (eq. 13 / 26), measured forces --------------------------------
     if mode == 0:
         N[o + 44 : o + 52] = 0.0
+        N[o + 60 : o + 68] = 0.0
         for c in range(n_cyl):
             N[o + 32 + c] = p_pa[2 * c] * cyl[0, c] - p_pa[2 * c + 1] * cyl[1, c] - (
                 k[35] * (cyl[0, c] - cyl[1, c]))
@@ -628,6 +633,9 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
         fA_d, fB_d, fdA_d, fdB_d = chambers.desired_chamber_forces_unsmoothed(
             f_d[:n], fd[:n], f_0, f_atm)
     fA, fB = force.chamber_forces_from_pressure(p_pa[: 2 * n], aA, aB)
+    if k[42] > 0.0:
+        fA_d, fB_d = chambers.hand_over_pinned_exhaust(fA, fB, fA_d, fB_d,
+                                                       S[o + 60 : o + 60 + n_ch], k[42])
     # J_c J_e^-1 s of eq. (17); the bench has no position loop
     coupling = kinematics.cylinder_rates(J_e, J_c, s) if is_arm else coupling[:n]
     lA = S[l0 : l0 + 2 * n : 2]
@@ -653,6 +661,8 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     N[o + 44 : o + 52] = mdot
     # --- valve maps (eqs. 20, 24) -----------------------------------------------------
     u_ch = valve.spool_voltages(mdot[:n_ch], p_pa[:n_ch], p_supply_pa, vmap)
+    for i in range(n_ch):
+        N[o + 60 + i] = -1.0 if u_ch[i] <= vmap[2] else (1.0 if u_ch[i] >= vmap[3] else 0.0)
     return N, u_ch
 
 

@@ -188,9 +188,8 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
     base = _base("fig11_effort").replace(run={"duration_s": p.effort_s})
     for est in ("kalman", "butterworth"):
         jobs.append((f"fig11_{est}", base.replace(controller={"estimator": est}), True))
-        # again with the raw pressures of the paper's force law (no pre-filter)
-        jobs.append((f"fig11_{est}{RAW_P}", base.replace(
-            controller={"estimator": est, "p_filter_hz": 0.0}), False))
+        jobs.append((f"fig11_{est}{PAPER_LAW}", base.replace(
+            controller={"estimator": est, **PAPER_LAW_GAINS}), False))
     base = _base("fig12_force_smoothing").replace(run={"duration_s": p.force_s})
     for f in p.fig12_hz:
         for on in (False, True):
@@ -202,13 +201,12 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
             dur = max(p.force_s / 2, 20.0 / f) if f >= 10 else p.force_s
             jobs.append((f"fig13_{f:g}hz", base.replace(task={"frequency_hz": f},
                                                        run={"duration_s": dur}), True))
-    # The trade-off of f_0 (eq. 13): a chamber exhausts only as fast as its pressure
-    # above atmosphere drives it, so the fast sines are also run with a higher floor.
     for f in (20.0, 40.0):
         if f in p.fig13_hz:
-            jobs.append((f"fig13_{f:g}hz_p0_50kpa", base.replace(
-                task={"frequency_hz": f}, run={"duration_s": max(p.force_s / 2, 20.0 / f)},
-                controller={"p0_margin_kpa": 50.0}), True))
+            for suffix, gains, _title, _paper in FIG13_VARIANTS:
+                jobs.append((f"fig13_{f:g}hz{suffix}", base.replace(
+                    task={"frequency_hz": f},
+                    run={"duration_s": max(p.force_s / 2, 20.0 / f)}, controller=gains), False))
     # Figs. 14 and 15 start from the device+arm prior; the full plan runs them again
     # from a_hat = 0, the paper's start (no figure kept).
     starts = ("", FROM_ZERO) if not p.quick else ("",)
@@ -252,8 +250,19 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
 #: what their rows add to the claim.
 FROM_ZERO = "_from_zero"
 FROM_ZERO_NOTE = " (a_hat starting at zero, the paper's start)"
-#: Key suffix of the Fig. 11 runs whose force law acts on the raw pressure readings.
-RAW_P = "_raw_pressure"
+#: Key suffix of the runs with the paper's force law: raw pressure readings and eq. (13)
+#: as printed (none of the controller's additions to it), and those additions switched off.
+PAPER_LAW = "_paper_law"
+PAPER_LAW_GAINS = {"p_filter_hz": 0.0, "exhaust_handover": 0.0}
+PAPER_LAW_NOTE = " (the paper's force law: raw pressures, eq. (13) as printed)"
+#: Fig. 13's fast sines run again (key suffix, controller keys, row title, claim): with a
+#: higher floor f_0 (eq. 13: a chamber exhausts only as fast as its pressure above
+#: atmosphere drives it), and with the paper's force law.
+FIG13_VARIANTS = (
+    ("_p0_50kpa", {"p0_margin_kpa": 50.0}, "f_0 at 50 kPa",
+     "the same bounds with chambers kept 50 kPa above atmosphere (the default is 10 kPa)"),
+    (PAPER_LAW, PAPER_LAW_GAINS, "the paper's force law", f"the same bounds{PAPER_LAW_NOTE}"),
+)
 #: Fig. 15's two runs: the patient's arm attached or not, and their labels.
 FIG15_RUNS = ((False, "orthosis only"), (True, "with a relaxed arm"))
 
@@ -336,8 +345,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
         rk, rb = R.get("fig11_kalman"), R.get("fig11_butterworth")
         figs["fig11"] = str(fg.fig11(rb, rk, out_dir / "fig11.png"))
         for title, note, suffix in (("Fig. 11", "", ""),
-                                    ("Fig. 11, raw pressures", " (the paper's force law: no "
-                                     "pressure pre-filter)", RAW_P)):
+                                    ("Fig. 11, the paper's force law", PAPER_LAW_NOTE,
+                                     PAPER_LAW)):
             ek = R.get(f"fig11_kalman{suffix}").metrics["control_effort_v_s"]
             eb = R.get(f"fig11_butterworth{suffix}").metrics["control_effort_v_s"]
             claims.append(Claim(title, "control effort with Kalman at most half of that with "
@@ -386,17 +395,15 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True,
                                 f"{m['phase_lag_deg']:.1f} deg, RMS error "
                                 f"{m['rms_force_error_n']:.2f} N", bool(ok)))
         for f in (20.0, 40.0):
-            r = R.get(f"fig13_{f:g}hz_p0_50kpa")
-            if r is None:
-                continue
-            m = r.metrics
-            ok = 0.8 <= m["amplitude_ratio"] <= 1.2 and m["phase_lag_deg"] <= 45.0
-            claims.append(Claim(f"Fig. 13, {f:g} Hz, f_0 at 50 kPa",
-                                "the same bounds with chambers kept 50 kPa above "
-                                "atmosphere (the default is 10 kPa)",
-                                f"ratio {m['amplitude_ratio']:.2f}, lag "
-                                f"{m['phase_lag_deg']:.1f} deg, RMS error "
-                                f"{m['rms_force_error_n']:.2f} N", bool(ok)))
+            for suffix, _gains, title, paper in FIG13_VARIANTS:
+                if f"fig13_{f:g}hz{suffix}" not in R.results:
+                    continue
+                m = R.get(f"fig13_{f:g}hz{suffix}").metrics
+                ok = 0.8 <= m["amplitude_ratio"] <= 1.2 and m["phase_lag_deg"] <= 45.0
+                claims.append(Claim(f"Fig. 13, {f:g} Hz, {title}", paper,
+                                    f"ratio {m['amplitude_ratio']:.2f}, lag "
+                                    f"{m['phase_lag_deg']:.1f} deg, RMS error "
+                                    f"{m['rms_force_error_n']:.2f} N", bool(ok)))
         figs["fig13"] = str(fg.fig13(runs, p.fig13_hz, out_dir / "fig13.png"))
 
     # ---------------------------------------------------------------- Fig. 14

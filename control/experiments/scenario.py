@@ -138,6 +138,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "p_filter_hz": Key("float", None, "cut-off of the low-pass on the chamber pressures "
                            "the force law uses, 0 = raw readings as in the paper (default: "
                            "the controller's)", "Hz", 0.0, 500.0),
+        "exhaust_handover": Key("float", None, "share of a chamber's shortfall, while its "
+                                "valve is pinned at full exhaust, that both chamber targets "
+                                "are raised by, 0 = eq. (13) as printed (default: the "
+                                "controller's)", "-", 0.0, 1.0),
         "prior": Key("str", "device+arm", "where a_hat starts: the device's calibration plus "
                      "the arm weight, the device's alone, or zero (the paper)",
                      choices=("device+arm", "device", "none")),
@@ -401,6 +405,7 @@ GAIN_KEYS: dict[str, tuple[str, int]] = {
     "forgetting_s": ("tau_f_s", 0),
     "p0_margin_kpa": ("p_0_margin_pa", 0),
     "p_filter_hz": ("p_filter_hz", 0),
+    "exhaust_handover": ("exhaust_handover", 0),
 }
 #: Scenario units -> the controller's SI units, for the keys that differ.
 _GAIN_SCALE = {"p0_margin_kpa": 1e3}

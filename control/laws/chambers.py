@@ -30,6 +30,7 @@ __all__ = [
     "bench_cases",
     "desired_chamber_forces",
     "desired_chamber_forces_unsmoothed",
+    "hand_over_pinned_exhaust",
     "net_force",
 ]
 
@@ -149,6 +150,57 @@ def desired_chamber_forces_unsmoothed(
         fd_A[i] = dA * fdot_n_d[i]
         fd_B[i] = dB * fdot_n_d[i]
     return f_A, f_B, fd_A, fd_B
+
+
+@numba.njit(cache=True, error_model="numpy")
+def hand_over_pinned_exhaust(
+    f_A: np.ndarray,
+    f_B: np.ndarray,
+    f_A_d: np.ndarray,
+    f_B_d: np.ndarray,
+    pinned: np.ndarray,
+    share: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Raise both chamber targets by what a chamber pinned at full exhaust falls short
+    (not in the paper).
+
+    A chamber near atmosphere exhausts slowly, however far its spool opens. When its
+    valve was at the exhaust limit on the last tick and its force is still above its
+    target, eq. (13)'s net force can only be made by the other chamber: both targets
+    rise by ``share`` times that shortfall, so ``f_A^d - f_B^d`` (the net force of
+    eq. 12) is unchanged and the other chamber, which fills from the supply, makes the
+    change. Nothing moves while no valve is pinned, so eq. (13) and the low chamber
+    forces it chooses hold whenever the valves can follow.
+
+    Parameters
+    ----------
+    f_A, f_B
+        Measured chamber forces, (n,), N.
+    f_A_d, f_B_d
+        Desired chamber forces of eq. (13), (n,), N.
+    pinned
+        The last tick's valve states in channel order (``2i`` cap side, ``2i + 1`` rod
+        side of cylinder ``i``), (2n,): -1 at the exhaust limit, +1 at the supply limit,
+        0 between.
+    share
+        Fraction of the shortfall handed over, 0-1; 0 gives eq. (13) as printed.
+
+    Returns
+    -------
+    f_A_d, f_B_d
+        The targets the force law tracks, (n,) each, N.
+    """
+    out_A = f_A_d.copy()
+    out_B = f_B_d.copy()
+    for c in range(f_A.shape[0]):
+        e = 0.0
+        if pinned[2 * c] < 0.0 and f_A[c] > f_A_d[c]:
+            e = f_A[c] - f_A_d[c]
+        if pinned[2 * c + 1] < 0.0 and f_B[c] > f_B_d[c]:
+            e = max(e, f_B[c] - f_B_d[c])
+        out_A[c] += share * e
+        out_B[c] += share * e
+    return out_A, out_B
 
 
 def bench_cases() -> list[tuple[str, Callable[[], object]]]:

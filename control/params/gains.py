@@ -192,6 +192,12 @@ class ControllerGains:
     #: the 2 Hz sine of Fig. 14 tracks as on raw pressures; without the prediction, a
     #: plain low-pass at 50 Hz made that sine end 10 % worse.
     p_filter_hz: float = 50.0
+    #: Share of a pinned chamber's shortfall that both chamber targets are raised by
+    #: (:func:`control.laws.chambers.hand_over_pinned_exhaust`), 0-1; 0 = eq. (13) as
+    #: printed. A chamber at the 10 kPa floor cannot exhaust fast enough for a 20 Hz,
+    #: 50 N peak-to-peak sine; handing the change to the other chamber lifts the mean
+    #: chamber pressure only while a valve is pinned (docs/reproduction.md, Fig. 13).
+    exhaust_handover: float = 1.0
 
     def __post_init__(self) -> None:
         vectors = {"Lambda": 4, "K_P": 4, "K_D": 4, "Gamma_inv": 3, "a_max_n": 3, "K_e": 3}
@@ -219,6 +225,8 @@ class ControllerGains:
         for name in ("tau_f_s", "p_0_margin_pa", "p_filter_hz"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.exhaust_handover <= 1.0:
+            raise ValueError(f"exhaust_handover must be in [0, 1], got {self.exhaust_handover}")
         # The observer must be stable: A - K C has the characteristic polynomial
         # s^3 + k2 s^2 + k3 s - k1 alpha; Routh-Hurwitz for a cubic.
         k1, k2, k3 = self.K_e

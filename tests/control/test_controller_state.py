@@ -62,3 +62,20 @@ def test_force_law_sees_prefiltered_pressures_and_raw_ones_at_0_hz() -> None:
         # the measured force the law acts on moves by the filtered step only
         a_A = params.cylinders[0].area_a_m2
         assert s1.f_meas[0] - s0.f_meas[0] == pytest.approx(10e3 * beta * a_A, rel=1e-3)
+
+
+def test_step_records_which_valves_it_pinned_and_observe_clears_them() -> None:
+    from control.runtime.tasks import Reference, RefMode
+
+    params = ctl.ControllerParams.build("cylinder")
+    # cap side far above a zero-force target: its valve opens fully to exhaust
+    reading = Reading(seq=1, t_s=0.0, pot_v=np.zeros(4), accel_v=np.zeros(4),
+                      p_chamber_pa=np.array([4.0e5, 1.2e5]), p_supply_pa=7.9e5)
+    ref = Reference(RefMode.CYLINDER_FORCE, np.zeros(4), np.zeros(4), np.zeros(4))
+    u, state = ctl.step(reading, ref, ctl.initial_state(params), params, 1e-3)
+    u_min, u_max = params.map_packed[2], params.map_packed[3]
+    assert u[0] == u_min and state.pinned[0] == -1.0
+    assert u_min < u[1] < u_max and state.pinned[1] == 0.0
+    observe = Reference(RefMode.OBSERVE, np.zeros(4), np.zeros(4), np.zeros(4))
+    _u, state = ctl.step(reading, observe, state, params, 1e-3)
+    assert np.array_equal(state.pinned, np.zeros(8))

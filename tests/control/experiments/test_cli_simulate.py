@@ -73,3 +73,15 @@ def test_full_plan_also_runs_figs_14_and_15_from_the_papers_start():
         assert base.controller["prior"] == "device+arm"
         assert full[key].task == base.task and full[key].patient == base.patient
     assert not any(k.endswith(report.FROM_ZERO) for k in quick)
+
+
+def test_the_papers_force_law_runs_beside_ours_in_both_plans():
+    for quick in (False, True):
+        jobs = {key: sc for key, sc, _keep in report._jobs(report.plan(quick))}
+        paper = sorted(k for k in jobs if k.endswith(report.PAPER_LAW))
+        assert paper == ["fig11_butterworth_paper_law", "fig11_kalman_paper_law",
+                         "fig13_20hz_paper_law", "fig13_40hz_paper_law"]
+        for key in paper:
+            c = jobs[key].controller
+            assert c["p_filter_hz"] == 0.0 and c["exhaust_handover"] == 0.0
+        assert jobs["fig11_kalman"].controller["p_filter_hz"] is None  # the default

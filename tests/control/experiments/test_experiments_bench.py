@@ -1,8 +1,8 @@
 """Short versions of the cylinder-bench experiments (Figs. 12, 13, leakage), on the claims.
 
-Claims the current controller does not meet on the simulated bench are marked xfail
-with what was measured, so they show in the test report and turn into passes (XPASS)
-when the controller is fixed; the thresholds are the paper's, never tuned.
+The thresholds are the paper's (issue 5, "Must show"), never tuned; a claim the
+controller did not meet would be a strict xfail with what was measured, as in
+``test_experiments_arm.py``.
 """
 
 import pytest
@@ -29,12 +29,7 @@ def test_fig12_smoothing_lowers_the_error_at_zero_crossings(f_hz):
     assert on["zero_crossing_error_n"] < off["zero_crossing_error_n"]
 
 
-@pytest.mark.parametrize(
-    "f_hz",
-    [1.0, 4.0, 10.0, pytest.param(20.0, marks=pytest.mark.xfail(
-        reason="measured amplitude ratio 0.78 (lag 35 deg) at 20 Hz", strict=True,
-        raises=AssertionError))],
-)
+@pytest.mark.parametrize("f_hz", [1.0, 4.0, 10.0, 20.0])
 def test_fig13_force_tracked_within_the_paper_bounds(f_hz):
     m = _force_sine(f_hz, True, seconds=max(1.0, min(2.0, 30.0 / f_hz)))
     assert 0.8 <= m["amplitude_ratio"] <= 1.2

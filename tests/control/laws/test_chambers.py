@@ -11,6 +11,7 @@ from control.laws.chambers import (
     bench_cases,
     desired_chamber_forces,
     desired_chamber_forces_unsmoothed,
+    hand_over_pinned_exhaust,
     net_force,
 )
 
@@ -112,3 +113,22 @@ def test_bench_cases_run() -> None:
     for name, fn in bench_cases():
         assert name.startswith("chambers.")
         fn()
+
+
+def test_a_pinned_exhausting_chamber_hands_its_shortfall_to_the_other():
+    fA_d, fB_d = np.array([120.0, 150.0]), np.array([110.0, 100.0])
+    fA, fB = np.array([130.0, 140.0]), np.array([110.0, 104.0])
+    # cylinder 0's cap side pinned at exhaust, 10 N above its target; cylinder 1's rod
+    # side pinned, 4 N above; a valve pinned on the supply side changes nothing
+    pinned = np.array([-1.0, 0.0, 1.0, -1.0])
+    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 1.0)
+    assert np.allclose(A, [130.0, 154.0]) and np.allclose(B, [120.0, 104.0])
+    assert np.allclose(A - B, fA_d - fB_d)  # the net force of eq. (12) is kept
+    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 0.5)
+    assert np.allclose(A, [125.0, 152.0]) and np.allclose(B, [115.0, 102.0])
+    # share 0, no valve pinned, or a pinned chamber already below its target: eq. (13)
+    for args in ((pinned, 0.0), (np.zeros(4), 1.0)):
+        A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, *args)
+        assert np.array_equal(A, fA_d) and np.array_equal(B, fB_d)
+    A, B = hand_over_pinned_exhaust(fA_d - 5.0, fB_d - 5.0, fA_d, fB_d, -np.ones(4), 1.0)
+    assert np.array_equal(A, fA_d) and np.array_equal(B, fB_d)
