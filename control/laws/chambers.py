@@ -211,10 +211,15 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
     f_0 = np.full(4, 111_000.0 * 1.8e-3)
     f_A = f_0 + f_atm + 20.0
     f_B = f_0 + 10.0
+    pinned = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0])
     return [
         (
             "chambers.desired_chamber_forces",
             lambda: desired_chamber_forces(f_n_d, fdot_n_d, f_0, f_atm, 0.05),
         ),
         ("chambers.net_force", lambda: net_force(f_A, f_B, f_atm)),
+        (
+            "chambers.hand_over_pinned_exhaust",
+            lambda: hand_over_pinned_exhaust(f_A + 3.0, f_B, f_A, f_B, pinned, 1.0),
+        ),
     ]

@@ -424,4 +424,8 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
             "force.chamber_force_rate",
             lambda: chamber_force_rate(f_A, l_hat, l_hat, a_A, V_A, Vd_A, k, R, T),
         ),
+        (
+            "force.pressure_prefilter",
+            lambda: pressure_prefilter(p, p + 300.0, V_A, V_B, Vd_A, Vd_B, k, 50.0, 1e-3),
+        ),
     ]
