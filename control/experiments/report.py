@@ -250,8 +250,8 @@ def _jobs(p: Plan) -> list[tuple[str, Scenario, bool]]:
 #: what their rows add to the claim.
 FROM_ZERO = "_from_zero"
 FROM_ZERO_NOTE = " (a_hat starting at zero, the paper's start)"
-#: Key suffix of the runs with the paper's force law: raw pressure readings and eq. (13)
-#: as printed (none of the controller's additions to it), and those additions switched off.
+#: Key suffix of the runs with the paper's force law: the controller's two additions to
+#: it (the pressure pre-filter, the exhaust hand-over) switched off.
 PAPER_LAW = "_paper_law"
 PAPER_LAW_GAINS = {"p_filter_hz": 0.0, "exhaust_handover": 0.0}
 PAPER_LAW_NOTE = " (the paper's force law: raw pressures, eq. (13) as printed)"
