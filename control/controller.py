@@ -328,6 +328,7 @@ def _pack_gains(kw: Mapping[str, Any], g: ControllerGains) -> np.ndarray:
     v[40] = phys.T_AIR_K
     v[41] = g.p_filter_hz
     v[42] = g.exhaust_handover
+    v[43] = g.exhaust_handover_max_pa
     v[44:52] = kw["pots"] if kw.get("pots") is not None else pot_calibration(None)
     return v
 
@@ -635,7 +636,8 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     fA, fB = force.chamber_forces_from_pressure(p_pa[: 2 * n], aA, aB)
     if k[42] > 0.0:
         fA_d, fB_d = chambers.hand_over_pinned_exhaust(fA, fB, fA_d, fB_d,
-                                                       S[o + 60 : o + 60 + n_ch], k[42])
+                                                       S[o + 60 : o + 60 + n_ch], k[42],
+                                                       k[43] * aB)
     # J_c J_e^-1 s of eq. (17); the bench has no position loop
     coupling = kinematics.cylinder_rates(J_e, J_c, s) if is_arm else coupling[:n]
     lA = S[l0 : l0 + 2 * n : 2]

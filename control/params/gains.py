@@ -198,6 +198,11 @@ class ControllerGains:
     #: 50 N peak-to-peak sine; handing the change to the other chamber lifts the mean
     #: chamber pressure only while a valve is pinned (docs/reproduction.md, Fig. 13).
     exhaust_handover: float = 1.0
+    #: Most the hand-over may raise the chamber targets, as a pressure on the rod face,
+    #: Pa. The 20 Hz sine's shortfall stays below it (capping at 20 kPa changes nothing
+    #: there); it bounds what a transducer reading falsely high, whose valve then pins at
+    #: exhaust, can push into the other chamber.
+    exhaust_handover_max_pa: float = 20_000.0
 
     def __post_init__(self) -> None:
         vectors = {"Lambda": 4, "K_P": 4, "K_D": 4, "Gamma_inv": 3, "a_max_n": 3, "K_e": 3}
@@ -222,7 +227,7 @@ class ControllerGains:
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("tau_f_s", "p_0_margin_pa", "p_filter_hz"):
+        for name in ("tau_f_s", "p_0_margin_pa", "p_filter_hz", "exhaust_handover_max_pa"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.exhaust_handover <= 1.0:
