@@ -186,8 +186,9 @@ class ControllerGains:
     #: Cut-off of the pressure pre-filter, Hz (:func:`control.laws.force.pressure_prefilter`:
     #: the readings low-passed, the piston's compression predicted); 0 = the paper's raw
     #: readings. 50 Hz is the "common filter choice for control applications" of the
-    #: paper's section 4.1; it costs 22 deg at the paper's 20 Hz force bandwidth on the
-    #: bench, where the rod is held. Measured on the simulated rig (docs/reproduction.md,
+    #: paper's section 4.1; its pole lags 22 deg at the paper's 20 Hz force bandwidth
+    #: (the bench, whose rod is held, has nothing to predict: its 20 Hz sine lags 7 deg
+    #: more than on raw pressures). Measured on the simulated rig (docs/reproduction.md,
     #: "Where the effort comes from"): the spool chatter of Fig. 11 falls 4.4 times and
     #: the 2 Hz sine of Fig. 14 tracks as on raw pressures; without the prediction, a
     #: plain low-pass at 50 Hz made that sine end 10 % worse.
