@@ -637,7 +637,7 @@ def _kernel(S, pot_v, accel_v, p_pa, p_supply_pa, ref_vec, mode, adapt_now, P, d
     if k[42] > 0.0:
         fA_d, fB_d = chambers.hand_over_pinned_exhaust(fA, fB, fA_d, fB_d,
                                                        S[o + 60 : o + 60 + n_ch], k[42],
-                                                       k[43] * aB)
+                                                       k[43], aB)
     # J_c J_e^-1 s of eq. (17); the bench has no position loop
     coupling = kinematics.cylinder_rates(J_e, J_c, s) if is_arm else coupling[:n]
     lA = S[l0 : l0 + 2 * n : 2]

@@ -160,7 +160,8 @@ def hand_over_pinned_exhaust(
     f_B_d: np.ndarray,
     pinned: np.ndarray,
     share: float,
-    e_max_n: np.ndarray,
+    e_max_pa: float,
+    a_B_m2: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Raise both chamber targets by what a chamber pinned at full exhaust falls short
     (not in the paper).
@@ -168,7 +169,7 @@ def hand_over_pinned_exhaust(
     A chamber near atmosphere exhausts slowly, however far its spool opens. When its
     valve was at the exhaust limit on the last tick and its force is still above its
     target, eq. (13)'s net force can only be made by the other chamber: both targets
-    rise by ``share`` times that shortfall (at most ``e_max_n``), so ``f_A^d - f_B^d``
+    rise by ``share`` times that shortfall (at most ``e_max_pa a_B``), so ``f_A^d - f_B^d``
     (the net force of eq. 12) is unchanged and the other chamber, which fills from the
     supply, makes the change. Nothing moves while no valve is pinned, so eq. (13) and
     the low chamber forces it chooses hold whenever the valves can follow.
@@ -185,9 +186,12 @@ def hand_over_pinned_exhaust(
         0 between.
     share
         Fraction of the shortfall handed over, 0-1; 0 gives eq. (13) as printed.
-    e_max_n
-        Most either target may rise, (n,), N: a bound on what a transducer that reads
-        falsely high (its valve then pinned at exhaust) can push into the other chamber.
+    e_max_pa
+        Most either target may rise, as a pressure on the rod face, Pa: a bound on what a
+        transducer that reads falsely high (its valve then pinned at exhaust) can push
+        into the other chamber.
+    a_B_m2
+        Rod-side piston areas, (n,), m^2.
 
     Returns
     -------
@@ -202,7 +206,7 @@ def hand_over_pinned_exhaust(
             e = f_A[c] - f_A_d[c]
         if pinned[2 * c + 1] < 0.0 and f_B[c] > f_B_d[c]:
             e = max(e, f_B[c] - f_B_d[c])
-        e = min(share * e, e_max_n[c])
+        e = min(share * e, e_max_pa * a_B_m2[c])
         out_A[c] += e
         out_B[c] += e
     return out_A, out_B
@@ -217,7 +221,7 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
     f_A = f_0 + f_atm + 20.0
     f_B = f_0 + 10.0
     pinned = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0])
-    e_max = np.full(4, 40.0)
+    a_B = np.full(4, 8e-4)
     return [
         (
             "chambers.desired_chamber_forces",
@@ -226,6 +230,7 @@ def bench_cases() -> list[tuple[str, Callable[[], object]]]:
         ("chambers.net_force", lambda: net_force(f_A, f_B, f_atm)),
         (
             "chambers.hand_over_pinned_exhaust",
-            lambda: hand_over_pinned_exhaust(f_A + 3.0, f_B, f_A, f_B, pinned, 1.0, e_max),
+            lambda: hand_over_pinned_exhaust(f_A + 3.0, f_B, f_A, f_B, pinned, 1.0, 20e3,
+                                             a_B),
         ),
     ]

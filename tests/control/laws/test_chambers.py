@@ -121,19 +121,19 @@ def test_a_pinned_exhausting_chamber_hands_its_shortfall_to_the_other():
     # cylinder 0's cap side pinned at exhaust, 10 N above its target; cylinder 1's rod
     # side pinned, 4 N above; a valve pinned on the supply side changes nothing
     pinned = np.array([-1.0, 0.0, 1.0, -1.0])
-    big = np.full(2, 1e9)
-    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 1.0, big)
+    big, unit = 1e9, np.ones(2)  # no bound; a bound in N when the areas are 1 m^2
+    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 1.0, big, unit)
     assert np.allclose(A, [130.0, 154.0]) and np.allclose(B, [120.0, 104.0])
     assert np.allclose(A - B, fA_d - fB_d)  # the net force of eq. (12) is kept
-    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 0.5, big)
+    A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, pinned, 0.5, big, unit)
     assert np.allclose(A, [125.0, 152.0]) and np.allclose(B, [115.0, 102.0])
     # a reading falsely 1 kN high raises both targets by the bound only
-    A, B = hand_over_pinned_exhaust(fA + 1000.0, fB, fA_d, fB_d, pinned, 1.0,
-                                    np.array([16.0, 16.0]))
+    A, B = hand_over_pinned_exhaust(fA + 1000.0, fB, fA_d, fB_d, pinned, 1.0, 16.0, unit)
     assert np.allclose(A - fA_d, [16.0, 4.0]) and np.allclose(A - B, fA_d - fB_d)
     # share 0, no valve pinned, or a pinned chamber already below its target: eq. (13)
-    for args in ((pinned, 0.0, big), (np.zeros(4), 1.0, big)):
+    for args in ((pinned, 0.0, big, unit), (np.zeros(4), 1.0, big, unit)):
         A, B = hand_over_pinned_exhaust(fA, fB, fA_d, fB_d, *args)
         assert np.array_equal(A, fA_d) and np.array_equal(B, fB_d)
-    A, B = hand_over_pinned_exhaust(fA_d - 5.0, fB_d - 5.0, fA_d, fB_d, -np.ones(4), 1.0, big)
+    A, B = hand_over_pinned_exhaust(fA_d - 5.0, fB_d - 5.0, fA_d, fB_d, -np.ones(4), 1.0, big,
+                                    unit)
     assert np.array_equal(A, fA_d) and np.array_equal(B, fB_d)
