@@ -14,6 +14,7 @@ import numpy as np
 
 __all__ = [
     "amplitude_phase",
+    "control_effort_by_valve_v_s",
     "control_effort_v_s",
     "delay_s",
     "effective_stiffness",
@@ -54,8 +55,8 @@ def window(t_s: np.ndarray, start_s: float | None = None,
     return m
 
 
-def control_effort_v_s(u_v: np.ndarray, dt_s: float) -> float:
-    """Mean ``|du/dt|`` over time and over every valve, V/s (Fig. 11's effort).
+def control_effort_by_valve_v_s(u_v: np.ndarray, dt_s: float) -> list[float]:
+    """Mean ``|du/dt|`` over time for each valve, V/s.
 
     Parameters
     ----------
@@ -68,8 +69,21 @@ def control_effort_v_s(u_v: np.ndarray, dt_s: float) -> float:
     if u.ndim == 1:
         u = u[:, None]
     if u.shape[0] < 2:
-        return float("nan")
-    return float(np.mean(np.abs(np.diff(u, axis=0))) / dt_s)
+        return [float("nan")] * u.shape[1]
+    return [float(v) for v in np.mean(np.abs(np.diff(u, axis=0)), axis=0) / dt_s]
+
+
+def control_effort_v_s(u_v: np.ndarray, dt_s: float) -> float:
+    """Mean ``|du/dt|`` over time and over every valve, V/s (Fig. 11's effort).
+
+    Parameters
+    ----------
+    u_v
+        Valve voltages, shape ``(n, n_valves)``.
+    dt_s
+        Sample period, s.
+    """
+    return float(np.mean(control_effort_by_valve_v_s(u_v, dt_s)))
 
 
 def delay_s(y: np.ndarray, ref: np.ndarray, dt_s: float, max_delay_s: float = 0.1) -> float:

@@ -263,6 +263,7 @@ def _tracking_metrics(series, t0, kind, dt) -> dict[str, Any]:
     # accelerometers) against the reference, which is all the paper could measure. It
     # differs from the truth by the sensors' calibration errors (estimate_bias_m).
     e_hat = series["x_hat"][:, :3] - series["x_des"][:, :3]
+    u_on = series["u"][series["t_u_s"] >= t0]
     bias = series["x_hat"][on, :3] - series["x"][on, :3]
     return {
         "rms_error_m": mt.rms(e[on]),
@@ -273,8 +274,8 @@ def _tracking_metrics(series, t0, kind, dt) -> dict[str, Any]:
         "rms_measured_error_first_m": mt.rms(e_hat[first]),
         "rms_measured_error_last_m": mt.rms(e_hat[last]),
         "estimate_bias_m": [float(v) for v in bias.mean(axis=0)],
-        "control_effort_v_s": mt.control_effort_v_s(
-            series["u"][series["t_u_s"] >= t0], dt),
+        "control_effort_v_s": mt.control_effort_v_s(u_on, dt),
+        "control_effort_by_valve_v_s": mt.control_effort_by_valve_v_s(u_on, dt),
     }
 
 

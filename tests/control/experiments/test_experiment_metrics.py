@@ -82,6 +82,7 @@ def test_control_effort_of_a_ramp_and_a_square_wave():
     assert m.control_effort_v_s(ramp, DT) == pytest.approx(0.5)
     sq = np.tile([[0.0], [1.0]], (50, 1))  # toggles 1 V every sample
     assert m.control_effort_v_s(sq, DT) == pytest.approx(1000.0)
+    assert m.control_effort_by_valve_v_s(ramp, DT) == pytest.approx([1.0, 0.0])
 
 
 def test_zero_crossing_error_sees_only_the_crossings():
