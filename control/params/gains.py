@@ -191,7 +191,7 @@ class ControllerGains:
     #: more than on raw pressures). Measured on the simulated rig (docs/reproduction.md,
     #: "Where the effort comes from"): the spool chatter of Fig. 11 falls 4.4 times and
     #: the 2 Hz sine of Fig. 14 tracks as on raw pressures; without the prediction, a
-    #: plain low-pass at 50 Hz made that sine end 10 % worse.
+    #: plain low-pass at 50 Hz (commit 9b93a58) made that sine end 10 % worse.
     p_filter_hz: float = 50.0
     #: Share of a pinned chamber's shortfall that both chamber targets are raised by
     #: (:func:`control.laws.chambers.hand_over_pinned_exhaust`), 0-1; 0 = eq. (13) as
@@ -200,9 +200,9 @@ class ControllerGains:
     #: chamber pressure only while a valve is pinned (docs/reproduction.md, Fig. 13).
     exhaust_handover: float = 1.0
     #: Most the hand-over may raise the chamber targets, as a pressure on the rod face,
-    #: Pa. The 20 Hz sine's shortfall stays below it (capping at 20 kPa changes nothing
-    #: there); it bounds what a transducer reading falsely high, whose valve then pins at
-    #: exhaust, can push into the other chamber.
+    #: Pa: it bounds what a transducer reading falsely high, whose valve then pins at
+    #: exhaust, can push into the other chamber. Twice the floor margin; in the trial
+    #: that chose it, lifting the cap left Fig. 13's 20 Hz sine where it was (0.86).
     exhaust_handover_max_pa: float = 20_000.0
 
     def __post_init__(self) -> None:
